@@ -1,0 +1,109 @@
+# The LMO environment: every key here may be overridden on the command line as env.<key>=<value>.
+env:
+  mjcf: assets/scene_flat.xml       # physics (dt 0.005, solver) and PD gains are stated in the model
+  num_envs: 1024
+  threads: 0                        # mujoco.batch threads, 0 = all cores
+  seed: 0
+  decimation: 4                     # physics substeps per control step: 0.005 s x 4 = 50 Hz
+  episode_length_s: 20.0
+  action_scale: 0.25                # leg target = default pose + action_scale * action (rad)
+  action_clip: 10.0
+  gait_period_s: 0.8                # gait clock period (left swings in the first half)
+  short_history_length: 0           # past policy frames kept by the env (0 = current frame only)
+  soft_joint_limit: 0.95            # fraction of the joint range beyond which joint_pos_limits penalises
+  init_joint_noise: 0.05            # rad, uniform, legs only
+  observation_noise: true
+
+  commands:
+    cruise_speed: [0.3, 0.3, 0.3]   # |target| per set flag: x m/s, y m/s, yaw rad/s
+    max_accel: [0.6, 0.6, 0.8]      # reference rate limits: m/s^2, m/s^2, rad/s^2
+    height_range: [0.62, 0.78]      # squat .. stand pelvis height, m
+    height_rate: 0.15               # m/s
+    sampler:
+      segment_s: [1.5, 5.0]
+      stand_p: 0.25
+      squat_p: 0.15
+      move_p: 0.6
+      single_axis_p: 0.7
+      move_squat_p: 0.15
+
+  observations:
+    policy:                         # deployable: what the robot itself measures and is told
+      command: {}
+      reference: {}
+      gait_clock: {}
+      base_ang_vel: {scale: 0.25, noise: 0.2}
+      projected_gravity: {noise: 0.05}
+      joint_pos_rel: {noise: 0.01}
+      joint_vel: {scale: 0.05, noise: 1.5}
+      last_action: {}
+    privileged:                     # teacher and critic only
+      base_lin_vel: {scale: 2.0}
+      base_height: {}
+      foot_contact_forces: {scale: 0.005}
+      foot_heights: {scale: 10.0}
+      friction: {}
+      mass_and_com: {}
+      gain_scales: {}
+      payloads: {}
+      action_delay: {}
+
+  rewards:                          # weight x term x dt, summed; one line per term
+    track_lin_vel_xy_exp: {weight: 1.5, sigma: 0.35}
+    track_ang_vel_z_exp: {weight: 1.0, sigma: 0.35}
+    track_height_exp: {weight: 1.0, sigma: 0.05}
+    lin_vel_z_l2: {weight: -1.0}
+    ang_vel_xy_l2: {weight: -0.05}
+    flat_orientation_l2: {weight: -5.0}
+    action_rate_l2: {weight: -0.01}
+    action_acc_l2: {weight: -0.005}
+    joint_acc_l2: {weight: -2.5e-7}
+    joint_torques_l2: {weight: -1.0e-5}
+    joint_pos_limits: {weight: -2.0}
+    joint_deviation_l1:
+      weight: -0.2
+      joints: [left_hip_roll_joint, left_hip_yaw_joint, right_hip_roll_joint, right_hip_yaw_joint]
+    feet_air_time: {weight: 0.5, threshold: 0.3}
+    feet_phase: {weight: 1.0, swing_height: 0.08, sigma: 0.03}
+    feet_slip: {weight: -0.25}
+    stand_still: {weight: -0.5}
+    feet_lateral_distance: {weight: -10.0, min_distance: 0.16}
+    termination: {weight: -100.0}
+
+  terminations:
+    base_too_low: {min_height: 0.45}
+    base_tilted: {max_tilt: 0.8}
+
+  upper_body:
+    enabled: true
+    clip_p: 0.4                     # share of envs replaying manipulation clips (others: random poses)
+    cadence_s: [1.0, 3.0]
+    clip_speed: [0.7, 1.5]          # time warp
+    clip_noise: 0.05                # rad
+    amplitude: [0.2, 1.0]           # random-pose amplitude: start .. end of training (curriculum)
+    max_deviation:                  # rad, at amplitude 1
+      waist_yaw_joint: 0.3
+      waist_roll_joint: 0.15
+      waist_pitch_joint: 0.2
+      left_shoulder_pitch_joint: 1.0
+      left_shoulder_roll_joint: 0.5
+      left_shoulder_yaw_joint: 0.5
+      left_elbow_joint: 0.6
+      right_shoulder_pitch_joint: 1.0
+      right_shoulder_roll_joint: 0.5
+      right_shoulder_yaw_joint: 0.5
+      right_elbow_joint: 0.6
+
+  push:
+    enabled: true
+    interval_s: [4.0, 8.0]
+    max_velocity: 0.5               # m/s added to the base, uniform per axis
+
+  randomization:                    # applied per env at reset; each switchable
+    friction: {enabled: true, range: [0.4, 1.25]}
+    link_masses: {enabled: true, scale: [0.9, 1.1]}
+    torso_com: {enabled: true, offset: [-0.03, 0.03]}
+    payloads: {enabled: true, hand_kg: [0.0, 1.0], torso_kg: [-1.0, 3.0], probability: 0.5}
+    pd_gains: {enabled: true, kp_scale: [0.9, 1.1], kd_scale: [0.9, 1.1]}
+    action_delay: {enabled: true, steps: [0, 1]}
+    sensor_lag: {enabled: true, steps: [0, 1]}

@@ -1,0 +1,182 @@
+"""LMO commands: the discrete command u = [s_x, s_y, s_psi, h*], its reference shaping, primitives and sampler.
+
+Reference shaping (docs/commands.md) turns flags into a target motion with a rate limit per axis:
+
+    target_i = s_i * cruise_i                                  (i = x, y, yaw)
+    ref_i   <- ref_i + clip(target_i - ref_i, -accel_i * dt, +accel_i * dt)
+    ref_h   <- ref_h + clip(h* - ref_h, -height_rate * dt, +height_rate * dt)
+
+so the reference is continuous when a flag switches, changes by at most accel_i * dt per control step, has the
+flag's sign once the ramp settles, and is exactly zero (not asymptotically) within ceil(cruise / (accel dt)) steps
+after a stop. Deployment runs the same function (it is part of the exported controller state).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from twist_lmo.config import ConfigError, require_positive, require_range
+
+PRIMITIVES = ("approach", "sidestep_align", "turn_to_target", "squat_place", "stabilize")
+# Squat if h* is this far below the stand height.
+SQUAT_MARGIN = 0.02
+
+
+@dataclass(frozen=True)
+class CommandSpec:
+    """Value sets, ranges and shaping parameters of the LMO command: one object, saved with every run."""
+
+    cruise: np.ndarray  # (3,) |target| per axis when its flag is set: m/s, m/s, rad/s
+    accel: np.ndarray  # (3,) reference rate limit: m/s^2, m/s^2, rad/s^2
+    height_range: tuple[float, float]  # (squat height, stand height), pelvis height in m
+    height_rate: float  # m/s
+    dt: float  # control period
+
+    @classmethod
+    def from_cfg(cls, cfg: dict, dt: float) -> "CommandSpec":
+        c = cfg["env"]["commands"]
+        for key in ("cruise_speed", "max_accel"):
+            v = c[key]
+            if not (isinstance(v, list) and len(v) == 3) or any((not isinstance(x, (int, float))) or x <= 0 for x in v):
+                raise ConfigError(f"config key 'env.commands.{key}' must be 3 positive numbers (x, y, yaw), got {v!r}")
+        require_positive(cfg, "env.commands.height_rate")
+        lo, hi = require_range(cfg, "env.commands.height_range", 0.2, 1.2)
+        if hi - lo < 1e-3:
+            raise ConfigError("config key 'env.commands.height_range' must span a squat below the stand height")
+        return cls(np.array(c["cruise_speed"], float), np.array(c["max_accel"], float), (lo, hi), float(c["height_rate"]), dt)
+
+    @property
+    def stand_height(self) -> float:
+        return self.height_range[1]
+
+    def to_dict(self) -> dict:
+        return {
+            "flags": [-1, 0, 1],
+            "cruise_speed": self.cruise.tolist(),
+            "max_accel": self.accel.tolist(),
+            "height_range": list(self.height_range),
+            "height_rate": self.height_rate,
+            "dt": self.dt,
+            "shaping": "rate_limited_ramp",
+        }
+
+    def validate(self, u: np.ndarray) -> None:
+        """Raise on a command outside the value sets (flags in {-1,0,1}, h* in range)."""
+        u = np.asarray(u)
+        if u.shape[-1] != 4:
+            raise ValueError(f"command must have 4 entries [s_x, s_y, s_psi, h*], got shape {u.shape}")
+        flags = u[..., :3]
+        if not np.all(np.isin(flags, (-1.0, 0.0, 1.0))):
+            raise ValueError(f"command flags must be -1, 0 or 1, got {flags.tolist()}")
+        lo, hi = self.height_range
+        if not np.all((u[..., 3] >= lo - 1e-9) & (u[..., 3] <= hi + 1e-9)):
+            raise ValueError(f"command height h* must lie in [{lo}, {hi}], got {u[..., 3].tolist()}")
+
+
+def shape_reference(ref: np.ndarray, u: np.ndarray, spec: CommandSpec) -> np.ndarray:
+    """One control step of reference shaping for a batch: ref (N,4) [vx, vy, wz, h], u (N,4) → new ref (N,4)."""
+    target = np.empty_like(ref)
+    target[:, :3] = u[:, :3] * spec.cruise
+    target[:, 3] = u[:, 3]
+    step = np.empty(4)
+    step[:3] = spec.accel * spec.dt
+    step[3] = spec.height_rate * spec.dt
+    return ref + np.clip(target - ref, -step, step)
+
+
+def primitive_command(name: str, spec: CommandSpec, sign: int = 1, height: float | None = None) -> np.ndarray:
+    """The command u a planner sends for a primitive (sign picks direction, height the squat depth)."""
+    u = np.array([0.0, 0.0, 0.0, spec.stand_height])
+    if name == "approach":
+        u[0] = sign
+    elif name == "sidestep_align":
+        u[1] = sign
+    elif name == "turn_to_target":
+        u[2] = sign
+    elif name == "squat_place":
+        u[3] = spec.height_range[0] if height is None else height
+    elif name != "stabilize":
+        raise ValueError(f"unknown primitive '{name}'; known: {', '.join(PRIMITIVES)}")
+    return u
+
+
+def label_primitives(u: np.ndarray, spec: CommandSpec) -> np.ndarray:
+    """Primitive index per command (N,4): translation first, then turning, then squatting, else stabilize."""
+    u = np.atleast_2d(u)
+    labels = np.full(len(u), PRIMITIVES.index("stabilize"))
+    squat = u[:, 3] < spec.stand_height - SQUAT_MARGIN
+    labels[squat] = PRIMITIVES.index("squat_place")
+    labels[u[:, 2] != 0] = PRIMITIVES.index("turn_to_target")
+    labels[u[:, 1] != 0] = PRIMITIVES.index("sidestep_align")
+    labels[u[:, 0] != 0] = PRIMITIVES.index("approach")
+    return labels
+
+
+def label_primitive(u: np.ndarray, spec: CommandSpec) -> str:
+    return PRIMITIVES[int(label_primitives(np.asarray(u, float), spec)[0])]
+
+
+class CommandSampler:
+    """Training commands: episodes of start, hold and stop segments of random duration, per env, vectorised.
+
+    A segment is one of stand (all flags 0 at stand height), squat (flags 0, random h*), or move (one axis with
+    probability ``single_axis_p``, otherwise two, random signs, stand height or with ``move_squat_p`` a random
+    height). Every segment switch is a start or a stop for the reference shaper.
+    """
+
+    def __init__(self, cfg: dict, spec: CommandSpec, num_envs: int, rng: np.random.Generator):
+        c = cfg["env"]["commands"]["sampler"]
+        self.spec = spec
+        self.rng = rng
+        self.segment_s = require_range(cfg, "env.commands.sampler.segment_s", 0.0)
+        if self.segment_s[0] <= 0:
+            raise ConfigError("config key 'env.commands.sampler.segment_s' must be > 0")
+        w = np.array([c["stand_p"], c["squat_p"], c["move_p"]], float)
+        if np.any(w < 0) or w.sum() <= 0:
+            raise ConfigError("config keys 'env.commands.sampler.{stand_p,squat_p,move_p}' must be >= 0 with a positive sum")
+        self.kind_p = w / w.sum()
+        self.single_axis_p = float(c["single_axis_p"])
+        self.move_squat_p = float(c["move_squat_p"])
+        self.u = np.zeros((num_envs, 4))
+        self.u[:, 3] = spec.stand_height
+        self.time_left = np.zeros(num_envs)
+
+    def reset(self, ids: np.ndarray) -> None:
+        self.u[ids] = [0.0, 0.0, 0.0, self.spec.stand_height]
+        # Start every episode standing for a short while, as a deployment does.
+        self.time_left[ids] = self.rng.uniform(0.0, self.segment_s[0], len(ids))
+
+    def step(self, dt: float) -> None:
+        self.time_left -= dt
+        due = np.flatnonzero(self.time_left <= 0)
+        if len(due):
+            self._sample(due)
+
+    def _sample(self, ids: np.ndarray) -> None:
+        n = len(ids)
+        rng, spec = self.rng, self.spec
+        kind = rng.choice(3, size=n, p=self.kind_p)
+        u = np.zeros((n, 4))
+        u[:, 3] = spec.stand_height
+        lo, hi = spec.height_range
+        squat = kind == 1
+        u[squat, 3] = rng.uniform(lo, hi, squat.sum())
+        move = kind == 2
+        m = int(move.sum())
+        if m:
+            axes = np.zeros((m, 3))
+            first = rng.integers(0, 3, m)
+            axes[np.arange(m), first] = 1
+            two = rng.random(m) > self.single_axis_p
+            second = (first + rng.integers(1, 3, m)) % 3
+            axes[np.flatnonzero(two), second[two]] = 1
+            signs = rng.choice([-1.0, 1.0], size=(m, 3))
+            u[move, :3] = axes * signs
+            low = rng.random(m) < self.move_squat_p
+            heights = u[move, 3]
+            heights[low] = rng.uniform(lo, hi, int(low.sum()))
+            u[move, 3] = heights
+        self.u[ids] = u
+        self.time_left[ids] = rng.uniform(*self.segment_s, n)

@@ -1,0 +1,430 @@
+"""The LMO task: N G1-class humanoids stepped together by mujoco.batch, with vectorised MDP terms.
+
+One control step (50 Hz):
+  1. actions → delayed per env → leg PD targets = default + action_scale * action (upper body from the stream);
+  2. ``decimation`` physics substeps for all envs at once (MuJoCo's own thread pool);
+  3. state arrays read once into a ``State``; rewards (weights × terms × dt) and terminations from it;
+  4. commands and reference shaping advance; envs that ended are reset (any subset, vectorised);
+  5. observations: the policy frame (raw), lagged per env, scaled and clipped, stacked into the history.
+
+No per-env Python loop runs on this path. Arrays are numpy float64; the rsl-rl adapter (vecenv.py) converts.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from twist_lmo.commands import CommandSampler, CommandSpec, shape_reference
+from twist_lmo.config import ConfigError, require_positive
+from twist_lmo.mdp import events as event_terms
+from twist_lmo.mdp import observations as obs_terms
+from twist_lmo.mdp import rewards as reward_terms
+from twist_lmo.mdp import terminations as termination_terms
+from twist_lmo.mdp.state import State
+from twist_lmo.robot import Robot
+from twist_lmo.schema import ObsGroup, ObsSchema, ObsTerm, SchemaMismatch
+from twist_lmo.upper_body import UpperBodyStream
+
+CONTACT_FORCE_N = 5.0  # a foot touches the ground above this normal force
+_TERM_KEYS = {"scale", "noise", "clip"}
+
+
+def quat_to_rot(q: np.ndarray) -> np.ndarray:
+    """(N,4) w x y z → (N,3,3) rotation matrices (body → world)."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    r = np.empty((len(q), 3, 3))
+    r[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    r[:, 0, 1] = 2 * (x * y - w * z)
+    r[:, 0, 2] = 2 * (x * z + w * y)
+    r[:, 1, 0] = 2 * (x * y + w * z)
+    r[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    r[:, 1, 2] = 2 * (y * z - w * x)
+    r[:, 2, 0] = 2 * (x * z - w * y)
+    r[:, 2, 1] = 2 * (y * z + w * x)
+    r[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return r
+
+
+def build_schema(cfg: dict, robot: Robot) -> ObsSchema:
+    """The observation schema from config, validated against the registered terms."""
+    e = cfg["env"]
+    hist = e["short_history_length"]
+    if not isinstance(hist, int) or hist < 0:
+        raise ConfigError(f"config key 'env.short_history_length' must be an integer >= 0, got {hist!r}")
+    groups = []
+    for gname in ("policy", "privileged"):
+        spec = e["observations"][gname]
+        if not isinstance(spec, dict) or not spec:
+            raise ConfigError(f"config key 'env.observations.{gname}' must be a non-empty mapping of terms")
+        terms = []
+        for name, tcfg in spec.items():
+            if name not in obs_terms.TERMS:
+                raise ConfigError(
+                    f"config key 'env.observations.{gname}.{name}': unknown observation term; known: {sorted(obs_terms.TERMS)}"
+                )
+            tcfg = tcfg or {}
+            bad = set(tcfg) - _TERM_KEYS
+            if bad:
+                raise ConfigError(f"config key 'env.observations.{gname}.{name}' has unknown keys {sorted(bad)}")
+            size = obs_terms.TERMS[name][1](robot.num_joints, robot.num_legs)
+            terms.append(ObsTerm(name, size, float(tcfg.get("scale", 1.0)), float(tcfg.get("noise", 0.0)), float(tcfg.get("clip", 100.0))))
+        groups.append(ObsGroup(gname, tuple(terms), hist if gname == "policy" else 0))
+    return ObsSchema(tuple(groups), meta={"robot": robot.model_name, "num_actions": robot.num_legs, "joint_names": list(robot.joint_names)})
+
+
+def _weighted_terms(section: dict, registry: dict, key: str) -> list[tuple[str, object, float, dict]]:
+    out = []
+    for name, tcfg in section.items():
+        if name not in registry:
+            raise ConfigError(f"config key '{key}.{name}': unknown term; known: {sorted(registry)}")
+        tcfg = dict(tcfg or {})
+        weight = tcfg.pop("weight", 1.0)
+        if not isinstance(weight, (int, float)):
+            raise ConfigError(f"config key '{key}.{name}.weight' must be a number, got {weight!r}")
+        out.append((name, registry[name], float(weight), tcfg))
+    return out
+
+
+def _enabled_events(section: dict) -> list[tuple[str, object, float, dict]]:
+    """Randomization entries are ``name: {enabled: bool, **params}``; disabled ones are dropped."""
+    chosen = {}
+    for name, tcfg in section.items():
+        tcfg = dict(tcfg or {})
+        enabled = tcfg.pop("enabled", True)
+        if not isinstance(enabled, bool):
+            raise ConfigError(f"config key 'env.randomization.{name}.enabled' must be true or false, got {enabled!r}")
+        if enabled:
+            chosen[name] = tcfg
+    return _weighted_terms(chosen, event_terms.TERMS, "env.randomization")
+
+
+class _EventContext:
+    """What randomization events may write: per-sim model fields and the privileged context they report."""
+
+    def __init__(self, robot: Robot, batch, num_envs: int):
+        self.robot = robot
+        self.model_fields = {name: batch.expand(name) for name in ("geom_friction", "body_ipos")}
+        self.nominal_torso_ipos = robot.model.body_ipos[robot.torso_body_id].copy()
+        self.mass_scale = np.ones(num_envs)
+        self.sensor_lag = np.zeros(num_envs, np.int64)
+        n = num_envs
+        self.context = {
+            "friction": np.full((n, 1), float(robot.model.geom_friction[robot.foot_geom_ids[0], 0])),
+            "link_mass_scale": np.ones((n, 1)),
+            "torso_com_offset": np.zeros((n, 3)),
+            "kp_scale": np.ones((n, 1)),
+            "kd_scale": np.ones((n, 1)),
+            "payload": np.zeros((n, 3)),
+            "action_delay": np.zeros(n, np.int64),
+        }
+
+
+class LmoEnv:
+    def __init__(self, cfg: dict, num_envs: int | None = None, seed: int | None = None, threads: int | None = None):
+        self.cfg = cfg
+        e = cfg["env"]
+        require_positive(cfg, "env.num_envs", "env.decimation", "env.episode_length_s", "env.action_scale", "env.gait_period_s")
+        self.robot = Robot.load(e["mjcf"])
+        model = self.robot.model
+        if model.opt.timestep <= 0:
+            raise ConfigError(f"{self.robot.mjcf_path.name}: physics timestep must be > 0")
+        self.num_envs = int(num_envs or e["num_envs"])
+        self.decimation = int(e["decimation"])
+        self.dt = float(model.opt.timestep * self.decimation)
+        self.max_episode_length = int(round(e["episode_length_s"] / self.dt))
+        self.num_actions = self.robot.num_legs
+        self.action_scale = float(e["action_scale"])
+        self.action_clip = float(e["action_clip"])
+        self.gait_period = float(e["gait_period_s"])
+        self.rng = np.random.default_rng(e["seed"] if seed is None else seed)
+        threads = e["threads"] if threads is None else threads
+        self.batch = mujoco.batch.Batch(model, self.num_envs, nthread=int(threads), persistent=True)
+        b = self.batch
+        self._qpos, self._qvel, self._ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        self._site_xpos, self._subtree_com = b.bind("site_xpos"), b.bind("subtree_com")
+        self._sensordata, self._actuator_force = b.bind("sensordata"), b.bind("actuator_force")
+        self._body_mass = b.expand("body_mass")
+        self._gainprm, self._biasprm = b.expand("actuator_gainprm"), b.expand("actuator_biasprm")
+        self._nominal_mass = model.body_mass.copy()
+        self.events = _EventContext(self.robot, b, self.num_envs)
+
+        self.command_spec = CommandSpec.from_cfg(cfg, self.dt)
+        self.commands = CommandSampler(cfg, self.command_spec, self.num_envs, self.rng)
+        r = self.robot
+        self.upper_body = UpperBodyStream(cfg, r.default_joint_pos[r.upper_idx], r.joint_range[r.upper_idx], self.num_envs, self.rng)
+        self.schema = build_schema(cfg, r)
+        self.reward_terms = _weighted_terms(e["rewards"], reward_terms.TERMS, "env.rewards")
+        self.termination_terms = _weighted_terms(e["terminations"], termination_terms.TERMS, "env.terminations")
+        self.event_terms = _enabled_events(e["randomization"])
+        self._noise_enabled = bool(e["observation_noise"])
+        self._push = e["push"]
+        soft = float(e["soft_joint_limit"])
+        mid, half = r.joint_range.mean(1), (r.joint_range[:, 1] - r.joint_range[:, 0]) / 2
+        self._soft_limits = np.stack([mid - soft * half, mid + soft * half], 1)
+        self._init_noise = float(e["init_joint_noise"])
+        self._build_buffers()
+        self.reset()
+
+    # ------------------------------------------------------------------------------------------------------
+    def _build_buffers(self) -> None:
+        n, a, j = self.num_envs, self.num_actions, self.robot.num_joints
+        pol = self.schema["policy"]
+        self.max_delay = max([int(p.get("steps", (0, 0))[1]) for name, _, _, p in self.event_terms if name == "action_delay"] + [0])
+        self.max_lag = max([int(p.get("steps", (0, 0))[1]) for name, _, _, p in self.event_terms if name == "sensor_lag"] + [0])
+        self.action_history = np.zeros((n, self.max_delay + 1, a))  # newest first
+        self.frame_lag = np.zeros((n, self.max_lag + 1, pol.frame_size))  # raw frames, newest first
+        self.history = np.zeros((n, pol.history_length + 1, pol.frame_size))  # scaled, oldest first
+        self.actions = np.zeros((n, a))
+        self.prev_actions = np.zeros((n, a))
+        self.prev_prev_actions = np.zeros((n, a))
+        self.reference = np.zeros((n, 4))
+        self.gait_phase = np.zeros(n)
+        self.episode_length_buf = np.zeros(n, np.int64)
+        self.feet_air_time = np.zeros((n, 2))
+        self.prev_contact = np.ones((n, 2), bool)
+        self.prev_foot_pos = np.zeros((n, 2, 3))
+        self.prev_joint_vel = np.zeros((n, j))
+        self.push_timer = np.zeros(n)
+        self.episode_sums = {name: np.zeros(n) for name, *_ in self.reward_terms}
+        self.progress = 0.0
+        self._frame_scale = pol.vector("scale")
+        self._frame_clip = pol.vector("clip")
+        self._frame_noise = pol.vector("noise")
+        self._priv = self.schema["privileged"]
+        self._priv_scale = self._priv.vector("scale")
+        self._priv_clip = self._priv.vector("clip")
+
+    # ------------------------------------------------------------------------------------------------------
+    def set_progress(self, fraction: float) -> None:
+        """Training progress in [0, 1], for curricula (upper-body amplitude)."""
+        self.progress = float(fraction)
+        self.upper_body.set_progress(fraction)
+
+    def reset(self, ids: np.ndarray | None = None) -> dict:
+        ids = np.arange(self.num_envs) if ids is None else np.asarray(ids, np.int64)
+        self._reset_envs(ids)
+        self.state = self._read_state(advance=False)
+        return self._observe(self.state, reset_ids=ids)
+
+    def _reset_envs(self, ids: np.ndarray) -> None:
+        if len(ids) == 0:
+            return
+        r, rng, n = self.robot, self.rng, len(ids)
+        self.batch.reset(ids, keyframe=0, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        for name, fn, _, params in self.event_terms:
+            fn(self.events, ids, rng, **params)
+        self._apply_model_context(ids)
+        q = r.default_joint_pos + rng.uniform(-self._init_noise, self._init_noise, (n, r.num_joints))
+        q[:, r.upper_idx] = r.default_joint_pos[r.upper_idx]
+        qpos = self._qpos[ids]
+        qpos[:, r.qpos_adr] = np.clip(q, r.joint_range[:, 0], r.joint_range[:, 1])
+        self._qpos[ids] = qpos
+        self.batch.forward(ids)
+        self.commands.reset(ids)
+        self.upper_body.reset(ids)
+        self.reference[ids] = [0.0, 0.0, 0.0, self.command_spec.stand_height]
+        self.gait_phase[ids] = 0.0
+        self.episode_length_buf[ids] = 0
+        self.actions[ids] = 0.0
+        self.prev_actions[ids] = 0.0
+        self.prev_prev_actions[ids] = 0.0
+        self.action_history[ids] = 0.0
+        self.feet_air_time[ids] = 0.0
+        self.prev_contact[ids] = True
+        self.prev_foot_pos[ids] = self._site_xpos[ids][:, r.foot_site_ids]
+        self.prev_joint_vel[ids] = 0.0
+        self.push_timer[ids] = rng.uniform(*self._push["interval_s"], n)
+        ctrl = self._ctrl[ids]
+        ctrl[:, r.actuator_ids] = r.default_joint_pos
+        self._ctrl[ids] = ctrl
+
+    def _apply_model_context(self, ids: np.ndarray) -> None:
+        """Write the sampled masses, payloads and gains of these envs into their per-sim model fields."""
+        r, ctx = self.robot, self.events.context
+        mass = self._nominal_mass[None, :] * self.events.mass_scale[ids, None]
+        mass[:, 0] = 0.0  # world
+        mass[:, r.hand_body_ids] += ctx["payload"][ids, :2]
+        mass[:, r.torso_body_id] += ctx["payload"][ids, 2]
+        self._body_mass[ids] = mass
+        kp = r.kp[None, :] * ctx["kp_scale"][ids]
+        kd = r.kd[None, :] * ctx["kd_scale"][ids]
+        gain, bias = self._gainprm[ids], self._biasprm[ids]
+        gain[:, r.actuator_ids, 0] = kp
+        bias[:, r.actuator_ids, 1] = -kp
+        bias[:, r.actuator_ids, 2] = -kd
+        self._gainprm[ids], self._biasprm[ids] = gain, bias
+
+    # ------------------------------------------------------------------------------------------------------
+    def step(self, actions: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray, dict]:
+        r, n = self.robot, self.num_envs
+        actions = np.asarray(actions, np.float64)
+        if actions.shape != (n, self.num_actions):
+            raise ValueError(f"actions must have shape ({n}, {self.num_actions}), got {actions.shape}")
+        a = np.clip(actions, -self.action_clip, self.action_clip)
+        self.prev_prev_actions, self.prev_actions, self.actions = self.prev_actions, self.actions, a
+        self.action_history[:, 1:] = self.action_history[:, :-1]
+        self.action_history[:, 0] = a
+        applied = self.action_history[np.arange(n), self.events.context["action_delay"]]
+        ctrl = self._ctrl
+        ctrl[:, r.actuator_ids[r.leg_idx]] = r.default_joint_pos[r.leg_idx] + self.action_scale * applied
+        ctrl[:, r.actuator_ids[r.upper_idx]] = self.upper_body.step(self.dt)
+        self._apply_pushes()
+        self.batch.step(nstep=self.decimation, stage=mujoco.mjtStage.mjSTAGE_VEL)
+        self.episode_length_buf += 1
+        self.gait_phase = np.mod(self.gait_phase + self.dt / self.gait_period, 1.0)
+
+        s = self._read_state()
+        terminated = np.zeros(n, bool)
+        for _, fn, _, params in self.termination_terms:
+            terminated |= fn(s, **params)
+        s.terminated = terminated
+        rewards = np.zeros(n)
+        for name, fn, weight, params in self.reward_terms:
+            value = weight * fn(s, **params) * self.dt
+            self.episode_sums[name] += value
+            rewards += value
+        truncated = self.episode_length_buf >= self.max_episode_length
+        dones = terminated | truncated
+
+        # Commands for the next step, then resets.
+        self.commands.step(self.dt)
+        self.reference = shape_reference(self.reference, self.commands.u, self.command_spec)
+        done_ids = np.flatnonzero(dones)
+        extras = {"time_outs": truncated & ~terminated, "log": self._episode_log(done_ids, terminated)}
+        if len(done_ids):
+            self._reset_envs(done_ids)
+            s = self._read_state(advance=False)
+        else:
+            s.command, s.reference = self.commands.u.copy(), self.reference.copy()
+        self.state = s
+        obs = self._observe(s, reset_ids=done_ids)
+        return obs, rewards, dones, extras
+
+    def _apply_pushes(self) -> None:
+        if not self._push["enabled"]:
+            return
+        self.push_timer -= self.dt
+        due = np.flatnonzero(self.push_timer <= 0)
+        if len(due):
+            v = self._push["max_velocity"]
+            qvel = self._qvel[due]
+            qvel[:, :2] += self.rng.uniform(-v, v, (len(due), 2))
+            self._qvel[due] = qvel
+            self.push_timer[due] = self.rng.uniform(*self._push["interval_s"], len(due))
+
+    def _episode_log(self, done_ids: np.ndarray, terminated: np.ndarray) -> dict:
+        if len(done_ids) == 0:
+            return {}
+        log = {}
+        seconds = self.max_episode_length * self.dt
+        for name, sums in self.episode_sums.items():
+            log[f"Episode_Reward/{name}"] = float(np.mean(sums[done_ids]) / seconds)
+            sums[done_ids] = 0.0
+        log["Episode_Termination/fell"] = float(np.mean(terminated[done_ids]))
+        return log
+
+    # ------------------------------------------------------------------------------------------------------
+    def _read_state(self, advance: bool = True) -> State:
+        """Read the batch into a State. ``advance`` moves the per-step trackers (air time, finite differences);
+        a re-read after resets does not, so each step advances them exactly once."""
+        r = self.robot
+        qpos, qvel = self._qpos, self._qvel
+        quat = qpos[:, 3:7]
+        rot = quat_to_rot(quat)
+        lin_world = qvel[:, 0:3]
+        joint_pos = qpos[:, r.qpos_adr]
+        joint_vel = qvel[:, r.dof_adr]
+        foot_pos = self._site_xpos[:, r.foot_site_ids]
+        foot_force = self._sensordata[:, r.foot_touch_sensor_adr]
+        contact = foot_force > CONTACT_FORCE_N
+        if advance:
+            first_contact = contact & ~self.prev_contact
+            self.feet_air_time += self.dt
+            air_time = self.feet_air_time.copy()
+            self.feet_air_time[contact] = 0.0
+            self.prev_contact = contact
+            foot_vel = (foot_pos - self.prev_foot_pos) / self.dt
+            self.prev_foot_pos = foot_pos.copy()
+            joint_acc = (joint_vel - self.prev_joint_vel) / self.dt
+            self.prev_joint_vel = joint_vel.copy()
+        else:
+            first_contact = np.zeros_like(contact)
+            air_time = self.feet_air_time.copy()
+            foot_vel = np.zeros_like(foot_pos)
+            joint_acc = np.zeros_like(joint_vel)
+        ctx = self.events.context
+        moving = np.any(self.commands.u[:, :3] != 0, axis=1) | np.any(np.abs(self.reference[:, :3]) > 1e-6, axis=1)
+        return State(
+            base_pos=qpos[:, 0:3].copy(),
+            base_quat=quat.copy(),
+            base_rot=rot,
+            yaw=np.arctan2(rot[:, 1, 0], rot[:, 0, 0]),
+            base_lin_vel=np.einsum("nji,nj->ni", rot, lin_world),
+            base_ang_vel=qvel[:, 3:6].copy(),
+            projected_gravity=-rot[:, 2, :],
+            joint_pos=joint_pos,
+            joint_pos_rel=joint_pos - r.default_joint_pos,
+            joint_soft_limits=self._soft_limits,
+            joint_vel=joint_vel,
+            joint_acc=joint_acc,
+            joint_torque=self._actuator_force[:, r.actuator_ids],
+            foot_pos=foot_pos,
+            foot_vel=foot_vel,
+            foot_force=foot_force,
+            foot_contact=contact,
+            first_contact=first_contact,
+            feet_air_time=air_time,
+            com=self._subtree_com[:, r.pelvis_body_id].copy(),
+            command=self.commands.u.copy(),
+            reference=self.reference.copy(),
+            moving=moving,
+            gait_phase=self.gait_phase.copy(),
+            action=self.actions,
+            prev_action=self.prev_actions,
+            prev_prev_action=self.prev_prev_actions,
+            friction=ctx["friction"],
+            link_mass_scale=ctx["link_mass_scale"],
+            torso_com_offset=ctx["torso_com_offset"],
+            kp_scale=ctx["kp_scale"],
+            kd_scale=ctx["kd_scale"],
+            payload=ctx["payload"],
+            action_delay=ctx["action_delay"],
+        )
+
+    def raw_frame(self, s: State) -> np.ndarray:
+        """The deployable observation frame (raw units, schema order), before noise, lag and scaling."""
+        return np.concatenate([obs_terms.TERMS[t.name][0](s) for t in self.schema["policy"].terms], axis=1)
+
+    def _observe(self, s: State, reset_ids: np.ndarray) -> dict:
+        n = self.num_envs
+        frame = self.raw_frame(s)
+        if self._noise_enabled:
+            frame = frame + self.rng.uniform(-1.0, 1.0, frame.shape) * self._frame_noise
+        self.frame_lag[:, 1:] = self.frame_lag[:, :-1]
+        self.frame_lag[:, 0] = frame
+        if len(reset_ids):
+            self.frame_lag[reset_ids] = frame[reset_ids, None]
+        lagged = self.frame_lag[np.arange(n), self.events.sensor_lag]
+        scaled = np.clip(lagged * self._frame_scale, -self._frame_clip, self._frame_clip)
+        self.history[:, :-1] = self.history[:, 1:]
+        self.history[:, -1] = scaled
+        if len(reset_ids):
+            self.history[reset_ids] = scaled[reset_ids, None]
+        priv = np.concatenate([obs_terms.TERMS[t.name][0](s) for t in self._priv.terms], axis=1)
+        return {
+            "policy": self.history.reshape(n, -1).copy(),
+            "privileged": np.clip(priv * self._priv_scale, -self._priv_clip, self._priv_clip),
+        }
+
+    def check_schema(self) -> None:
+        """Every term returns the size its schema entry states: fails naming the term (run at start-up)."""
+        s = self.state
+        for group in self.schema.groups:
+            for t in group.terms:
+                out = obs_terms.TERMS[t.name][0](s)
+                if out.ndim != 2 or out.shape != (self.num_envs, t.size):
+                    raise SchemaMismatch(
+                        f"observation term '{t.name}' (group '{group.name}') returned shape {out.shape}, schema says ({self.num_envs}, {t.size})"
+                    )

@@ -1,0 +1,116 @@
+"""Observation terms: ``name(state) -> (N, size)`` in raw units; scale, noise and clip come from the schema.
+
+Each term is registered with its size as a function of (num_joints, num_actions), so the schema is known
+before any step runs and a term that returns another shape fails at start-up, by name.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from twist_lmo.mdp.state import State
+
+TERMS: dict[str, tuple[Callable[[State], np.ndarray], Callable[[int, int], int]]] = {}
+
+
+def term(size: int | Callable[[int, int], int]):
+    size_fn = size if callable(size) else (lambda j, a, s=size: s)
+
+    def register(fn):
+        TERMS[fn.__name__] = (fn, size_fn)
+        return fn
+
+    return register
+
+
+# --- deployable (policy group) -------------------------------------------------------------------------------
+@term(4)
+def command(s: State) -> np.ndarray:
+    """The LMO command u = [s_x, s_y, s_psi, h*] as the planner sent it."""
+    return s.command
+
+
+@term(4)
+def reference(s: State) -> np.ndarray:
+    """The shaped reference [vx, vy, wz, h]: a deterministic function of the command stream (see commands.py)."""
+    return s.reference
+
+
+@term(2)
+def gait_clock(s: State) -> np.ndarray:
+    phase = 2 * np.pi * s.gait_phase
+    return np.stack([np.sin(phase), np.cos(phase)], axis=1)
+
+
+@term(3)
+def base_ang_vel(s: State) -> np.ndarray:
+    return s.base_ang_vel
+
+
+@term(3)
+def projected_gravity(s: State) -> np.ndarray:
+    return s.projected_gravity
+
+
+@term(lambda j, a: j)
+def joint_pos_rel(s: State) -> np.ndarray:
+    return s.joint_pos_rel
+
+
+@term(lambda j, a: j)
+def joint_vel(s: State) -> np.ndarray:
+    return s.joint_vel
+
+
+@term(lambda j, a: a)
+def last_action(s: State) -> np.ndarray:
+    return s.action
+
+
+# --- privileged (teacher / critic only) ----------------------------------------------------------------------
+@term(3)
+def base_lin_vel(s: State) -> np.ndarray:
+    return s.base_lin_vel
+
+
+@term(1)
+def base_height(s: State) -> np.ndarray:
+    return s.base_pos[:, 2:3]
+
+
+@term(2)
+def foot_contact_forces(s: State) -> np.ndarray:
+    return s.foot_force
+
+
+@term(2)
+def foot_heights(s: State) -> np.ndarray:
+    return s.foot_pos[:, :, 2]
+
+
+@term(1)
+def friction(s: State) -> np.ndarray:
+    return s.friction
+
+
+@term(4)
+def mass_and_com(s: State) -> np.ndarray:
+    """Link-mass scale and torso CoM offset (m)."""
+    return np.concatenate([s.link_mass_scale, s.torso_com_offset], axis=1)
+
+
+@term(2)
+def gain_scales(s: State) -> np.ndarray:
+    return np.concatenate([s.kp_scale, s.kd_scale], axis=1)
+
+
+@term(3)
+def payloads(s: State) -> np.ndarray:
+    return s.payload
+
+
+@term(1)
+def action_delay(s: State) -> np.ndarray:
+    return s.action_delay[:, None].astype(np.float64)

@@ -1,0 +1,146 @@
+"""Reward terms: ``name(state, **params) -> (N,)``. The env sums ``weight * term * dt`` over the terms in config.
+
+Positive terms are rewards (weight > 0), penalties are non-negative magnitudes given a negative weight. Terms
+that only make sense while walking or while standing are gated by ``state.moving``.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from twist_lmo.mdp.state import State
+from twist_lmo.robot import JOINTS, LEG_JOINTS
+
+TERMS: dict[str, Callable[..., np.ndarray]] = {}
+
+
+def term(fn):
+    TERMS[fn.__name__] = fn
+    return fn
+
+
+def _joint_index(names) -> np.ndarray:
+    unknown = [n for n in names if n not in JOINTS]
+    if unknown:
+        raise ValueError(f"unknown joint names {unknown}")
+    return np.array([JOINTS.index(n) for n in names])
+
+
+# --- task ---------------------------------------------------------------------------------------------------
+@term
+def track_lin_vel_xy_exp(s: State, sigma: float = 0.35) -> np.ndarray:
+    err = np.sum((s.reference[:, :2] - s.base_lin_vel[:, :2]) ** 2, axis=1)
+    return np.exp(-err / sigma**2)
+
+
+@term
+def track_ang_vel_z_exp(s: State, sigma: float = 0.35) -> np.ndarray:
+    return np.exp(-((s.reference[:, 2] - s.base_ang_vel[:, 2]) ** 2) / sigma**2)
+
+
+@term
+def track_height_exp(s: State, sigma: float = 0.05) -> np.ndarray:
+    return np.exp(-((s.reference[:, 3] - s.base_pos[:, 2]) ** 2) / sigma**2)
+
+
+# --- base stability -----------------------------------------------------------------------------------------
+@term
+def lin_vel_z_l2(s: State) -> np.ndarray:
+    return s.base_lin_vel[:, 2] ** 2
+
+
+@term
+def ang_vel_xy_l2(s: State) -> np.ndarray:
+    return np.sum(s.base_ang_vel[:, :2] ** 2, axis=1)
+
+
+@term
+def flat_orientation_l2(s: State) -> np.ndarray:
+    return np.sum(s.projected_gravity[:, :2] ** 2, axis=1)
+
+
+# --- smoothness and effort ----------------------------------------------------------------------------------
+@term
+def action_rate_l2(s: State) -> np.ndarray:
+    return np.sum((s.action - s.prev_action) ** 2, axis=1)
+
+
+@term
+def action_acc_l2(s: State) -> np.ndarray:
+    return np.sum((s.action - 2 * s.prev_action + s.prev_prev_action) ** 2, axis=1)
+
+
+@term
+def joint_acc_l2(s: State) -> np.ndarray:
+    return np.sum(s.joint_acc[:, : len(LEG_JOINTS)] ** 2, axis=1)
+
+
+@term
+def joint_torques_l2(s: State) -> np.ndarray:
+    return np.sum(s.joint_torque[:, : len(LEG_JOINTS)] ** 2, axis=1)
+
+
+@term
+def joint_power_l1(s: State) -> np.ndarray:
+    n = len(LEG_JOINTS)
+    return np.sum(np.abs(s.joint_torque[:, :n] * s.joint_vel[:, :n]), axis=1)
+
+
+@term
+def joint_pos_limits(s: State) -> np.ndarray:
+    """Distance beyond the soft joint limits (a fraction of the model's ranges, env.soft_joint_limit)."""
+    lo, hi = s.joint_soft_limits[:, 0], s.joint_soft_limits[:, 1]
+    return np.sum(np.clip(lo - s.joint_pos, 0, None) + np.clip(s.joint_pos - hi, 0, None), axis=1)
+
+
+@term
+def joint_deviation_l1(s: State, joints: list[str] = ()) -> np.ndarray:
+    idx = _joint_index(joints)
+    return np.sum(np.abs(s.joint_pos_rel[:, idx]), axis=1)
+
+
+# --- feet and gait ------------------------------------------------------------------------------------------
+@term
+def feet_air_time(s: State, threshold: float = 0.3) -> np.ndarray:
+    """Reward steps longer than ``threshold`` at each touchdown, while walking."""
+    r = np.sum((s.feet_air_time - threshold) * s.first_contact, axis=1)
+    return r * s.moving
+
+
+@term
+def feet_phase(s: State, swing_height: float = 0.08, sigma: float = 0.03) -> np.ndarray:
+    """Foot heights follow the gait clock while walking: left swings in [0, 0.5), right in [0.5, 1)."""
+    phases = np.stack([s.gait_phase, np.mod(s.gait_phase + 0.5, 1.0)], axis=1)
+    swing = phases < 0.5
+    target = np.where(swing, swing_height * np.sin(2 * np.pi * phases), 0.0)
+    err = np.sum((s.foot_pos[:, :, 2] - target) ** 2, axis=1)
+    return np.exp(-err / sigma**2) * s.moving
+
+
+@term
+def feet_slip(s: State) -> np.ndarray:
+    speed2 = np.sum(s.foot_vel[:, :, :2] ** 2, axis=2)
+    return np.sum(speed2 * s.foot_contact, axis=1)
+
+
+@term
+def stand_still(s: State) -> np.ndarray:
+    """While told to stand (no flag, reference at rest): feet stay down and still."""
+    lift = np.sum(np.clip(s.foot_pos[:, :, 2], 0, None), axis=1) * 10.0
+    motion = np.sum(np.abs(s.foot_vel), axis=(1, 2))
+    return (lift + motion) * ~s.moving
+
+
+@term
+def feet_lateral_distance(s: State, min_distance: float = 0.16) -> np.ndarray:
+    """Penalise feet closer than ``min_distance`` sideways, in the heading frame."""
+    d = s.foot_pos[:, 0, :2] - s.foot_pos[:, 1, :2]
+    lateral = -np.sin(s.yaw) * d[:, 0] + np.cos(s.yaw) * d[:, 1]
+    return np.clip(min_distance - lateral, 0, None)
+
+
+@term
+def termination(s: State) -> np.ndarray:
+    return s.terminated.astype(np.float64)

@@ -1,0 +1,47 @@
+"""The batched state every observation, reward and termination term reads: arrays of shape (N, ...)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class State:
+    base_pos: np.ndarray  # (N,3) world
+    base_quat: np.ndarray  # (N,4) w x y z
+    base_rot: np.ndarray  # (N,3,3) body → world
+    yaw: np.ndarray  # (N,)
+    base_lin_vel: np.ndarray  # (N,3) body frame
+    base_ang_vel: np.ndarray  # (N,3) body frame
+    projected_gravity: np.ndarray  # (N,3) body frame, unit
+    joint_pos: np.ndarray  # (N,J)
+    joint_pos_rel: np.ndarray  # (N,J) minus the default pose
+    joint_soft_limits: np.ndarray  # (J,2) soft position limits
+    joint_vel: np.ndarray  # (N,J)
+    joint_acc: np.ndarray  # (N,J) finite difference over one control step
+    joint_torque: np.ndarray  # (N,J) actuator forces
+    foot_pos: np.ndarray  # (N,2,3) world
+    foot_vel: np.ndarray  # (N,2,3) world, finite difference
+    foot_force: np.ndarray  # (N,2) normal contact force
+    foot_contact: np.ndarray  # (N,2) bool
+    first_contact: np.ndarray  # (N,2) bool: touched down this step
+    feet_air_time: np.ndarray  # (N,2) s airborne before this touchdown (or so far)
+    com: np.ndarray  # (N,3) whole-body centre of mass, world
+    command: np.ndarray  # (N,4) u = [s_x, s_y, s_psi, h*]
+    reference: np.ndarray  # (N,4) shaped [vx, vy, wz, h]
+    moving: np.ndarray  # (N,) bool: a flag is set or the reference has not yet come to rest
+    gait_phase: np.ndarray  # (N,) in [0, 1)
+    action: np.ndarray  # (N,A) policy output this step
+    prev_action: np.ndarray
+    prev_prev_action: np.ndarray
+    # Privileged context (randomization), all (N, k)
+    friction: np.ndarray
+    link_mass_scale: np.ndarray
+    torso_com_offset: np.ndarray
+    kp_scale: np.ndarray
+    kd_scale: np.ndarray
+    payload: np.ndarray  # (N,3) left hand, right hand, torso kg
+    action_delay: np.ndarray  # (N,) control steps
+    terminated: np.ndarray | None = None  # filled by the termination terms
