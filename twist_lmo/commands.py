@@ -148,6 +148,12 @@ class CommandSampler:
         # Start every episode standing for a short while, as a deployment does.
         self.time_left[ids] = self.rng.uniform(0.0, self.segment_s[0], len(ids))
 
+    def set_external(self, ids: np.ndarray, u: np.ndarray) -> None:
+        """Hold these envs at command u (evaluation, sim2sim): they are no longer resampled."""
+        self.spec.validate(u)
+        self.u[ids] = u
+        self.time_left[ids] = np.inf
+
     def step(self, dt: float) -> None:
         self.time_left -= dt
         due = np.flatnonzero(self.time_left <= 0)

@@ -23,6 +23,7 @@ OPEN_MAPPINGS = (
     "env.rewards",
     "env.observations.policy",
     "env.observations.privileged",
+    "train.runner",
 )
 
 
@@ -48,19 +49,20 @@ def _is_open(path: str) -> bool:
     return any(path == p or path.startswith(p + ".") for p in OPEN_MAPPINGS)
 
 
-def merge(base: dict, update: dict, path: str = "") -> dict:
-    """Deep-merge ``update`` into a copy of ``base``; unknown keys outside open mappings are errors."""
+def merge(base: dict, update: dict, path: str = "", strict: bool = True) -> dict:
+    """Deep-merge ``update`` into a copy of ``base``; with ``strict``, unknown keys outside open mappings are
+    errors (overrides); a config file extending its base may add keys (``strict=False``)."""
     out = copy.deepcopy(base)
     for key, value in update.items():
         dotted = f"{path}.{key}" if path else str(key)
         if key not in out:
-            if not _is_open(path) and not _is_open(dotted):
+            if strict and not _is_open(path) and not _is_open(dotted):
                 known = difflib.get_close_matches(str(key), [str(k) for k in out], n=3)
                 hint = f" (did you mean {', '.join(known)}?)" if known else ""
                 raise ConfigError(f"unknown config key '{dotted}'{hint}")
             out[key] = copy.deepcopy(value)
         elif isinstance(out[key], dict) and isinstance(value, dict):
-            out[key] = merge(out[key], value, dotted)
+            out[key] = merge(out[key], value, dotted, strict)
         else:
             out[key] = copy.deepcopy(value)
     return out
@@ -97,7 +99,7 @@ def _load_with_base(path: Path) -> dict:
     base_name = data.pop("base", None)
     if base_name is None:
         return data
-    return merge(_load_with_base(CFG_DIR / f"{base_name}.yaml"), data)
+    return merge(_load_with_base(CFG_DIR / f"{base_name}.yaml"), data, strict=False)
 
 
 def get(cfg: dict, dotted: str) -> Any:

@@ -47,6 +47,12 @@ def quat_to_rot(q: np.ndarray) -> np.ndarray:
     return r
 
 
+def command_spec(cfg: dict) -> CommandSpec:
+    """The command spec of a config, at the control period of its model (physics dt × decimation)."""
+    model_dt = Robot.load(cfg["env"]["mjcf"]).model.opt.timestep
+    return CommandSpec.from_cfg(cfg, float(model_dt * cfg["env"]["decimation"]))
+
+
 def build_schema(cfg: dict, robot: Robot) -> ObsSchema:
     """The observation schema from config, validated against the registered terms."""
     e = cfg["env"]
@@ -145,6 +151,7 @@ class LmoEnv:
         self._qpos, self._qvel, self._ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
         self._site_xpos, self._subtree_com = b.bind("site_xpos"), b.bind("subtree_com")
         self._sensordata, self._actuator_force = b.bind("sensordata"), b.bind("actuator_force")
+        self._cvel, self._xfrc = b.bind("cvel"), b.bind("xfrc_applied")
         self._body_mass = b.expand("body_mass")
         self._gainprm, self._biasprm = b.expand("actuator_gainprm"), b.expand("actuator_biasprm")
         self._nominal_mass = model.body_mass.copy()
@@ -201,6 +208,17 @@ class LmoEnv:
         """Training progress in [0, 1], for curricula (upper-body amplitude)."""
         self.progress = float(fraction)
         self.upper_body.set_progress(fraction)
+
+    def set_payload(self, ids: np.ndarray, payload: np.ndarray) -> None:
+        """Set [left hand, right hand, torso] payload masses (kg) of these envs now."""
+        self.events.context["payload"][ids] = payload
+        self._apply_model_context(np.asarray(ids, np.int64))
+
+    def set_wrench(self, ids: np.ndarray, body_id: int, wrench: np.ndarray) -> None:
+        """External [force (3), torque (3)] on a body, world frame, held until changed."""
+        xfrc = self._xfrc[ids]
+        xfrc[:, body_id] = wrench
+        self._xfrc[ids] = xfrc
 
     def reset(self, ids: np.ndarray | None = None) -> dict:
         ids = np.arange(self.num_envs) if ids is None else np.asarray(ids, np.int64)
@@ -377,6 +395,7 @@ class LmoEnv:
             first_contact=first_contact,
             feet_air_time=air_time,
             com=self._subtree_com[:, r.pelvis_body_id].copy(),
+            torso_ang_vel=self._cvel[:, r.torso_body_id, 0:3].copy(),
             command=self.commands.u.copy(),
             reference=self.reference.copy(),
             moving=moving,

@@ -40,6 +40,26 @@ CLIP_NAMES = tuple(CLIPS)
 MODE_RANDOM, MODE_CLIP, MODE_EXTERNAL = 0, 1, 2
 
 
+def _clip_table() -> tuple[np.ndarray, np.ndarray]:
+    keys = [np.array(CLIPS[n]["keys"], float) for n in CLIP_NAMES]
+    k = max(len(x) for x in keys)
+    table = np.stack([np.concatenate([x, np.repeat(x[-1:], k - len(x), 0)]) for x in keys])  # (C, K, 11)
+    return table, np.array([CLIPS[n]["duration_s"] for n in CLIP_NAMES])
+
+
+CLIP_KEYS, CLIP_DURATIONS = _clip_table()
+
+
+def interpolate_clips(clip_id: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Deviation (n, 11) of clips ``clip_id`` at clip time ``t`` (s, looping), smooth-stepped between keys."""
+    k = CLIP_KEYS.shape[1]
+    tau = np.mod(t / CLIP_DURATIONS[clip_id], 1.0) * (k - 1)
+    i0 = np.minimum(tau.astype(np.int64), k - 2)
+    f = (tau - i0)[:, None]
+    f = f * f * (3.0 - 2.0 * f)
+    return CLIP_KEYS[clip_id, i0] * (1 - f) + CLIP_KEYS[clip_id, i0 + 1] * f
+
+
 def clip_pose(name: str) -> np.ndarray:
     """A clip's most extended key, as a deviation from the default pose (used for fixed poses in scenarios)."""
     if name not in CLIPS:
@@ -69,10 +89,6 @@ class UpperBodyStream:
         self.clip_p = float(c["clip_p"])
         self.amp_range = require_range(cfg, "env.upper_body.amplitude", 0.0)
         self.amplitude = self.amp_range[0]
-        keys = [np.array(CLIPS[n]["keys"], float) for n in CLIP_NAMES]
-        k = max(len(x) for x in keys)
-        self.clip_keys = np.stack([np.concatenate([x, np.repeat(x[-1:], k - len(x), 0)]) for x in keys])  # (C,K,11)
-        self.clip_duration = np.array([CLIPS[n]["duration_s"] for n in CLIP_NAMES])
         n = num_envs
         self.mode = np.zeros(n, np.int64)
         self.pose_from = np.zeros((n, 11))
@@ -137,13 +153,7 @@ class UpperBodyStream:
         a = np.clip(self.pose_t[ids] / self.pose_T[ids], 0.0, 1.0)[:, None]
         a = a * a * (3.0 - 2.0 * a)  # smooth-step: zero velocity at each key
         random_dev = self.pose_from[ids] + (self.pose_to[ids] - self.pose_from[ids]) * a
-        cid = self.clip_id[ids]
-        k = self.clip_keys.shape[1]
-        tau = np.mod(self.clip_t[ids] / self.clip_duration[cid], 1.0) * (k - 1)
-        i0 = np.minimum(tau.astype(np.int64), k - 2)
-        f = (tau - i0)[:, None]
-        f = f * f * (3.0 - 2.0 * f)
-        clip_dev = self.clip_keys[cid, i0] * (1 - f) + self.clip_keys[cid, i0 + 1] * f + self.clip_noise[ids]
+        clip_dev = interpolate_clips(self.clip_id[ids], self.clip_t[ids]) + self.clip_noise[ids]
         mode = self.mode[ids][:, None]
         dev = np.where(mode == MODE_RANDOM, random_dev, np.where(mode == MODE_CLIP, clip_dev, self.external[ids]))
         self.targets[ids] = np.clip(self.default + dev, self.low, self.high)

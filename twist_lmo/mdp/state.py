@@ -29,6 +29,7 @@ class State:
     first_contact: np.ndarray  # (N,2) bool: touched down this step
     feet_air_time: np.ndarray  # (N,2) s airborne before this touchdown (or so far)
     com: np.ndarray  # (N,3) whole-body centre of mass, world
+    torso_ang_vel: np.ndarray  # (N,3) torso angular velocity, world
     command: np.ndarray  # (N,4) u = [s_x, s_y, s_psi, h*]
     reference: np.ndarray  # (N,4) shaped [vx, vy, wz, h]
     moving: np.ndarray  # (N,) bool: a flag is set or the reference has not yet come to rest

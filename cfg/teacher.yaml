@@ -1,0 +1,42 @@
+# LMO teacher: PPO (rsl-rl-lib 6.1) on policy + privileged observations. Extends cfg/env.yaml.
+base: env
+train:
+  seed: 1
+  torch_threads: 0                  # 0 = torch's default (all cores)
+  max_iterations: 100000
+  max_minutes: 60                   # wall-clock stop; the usual way to bound a run on 2 cores
+  eval_interval: 100                # iterations between suite evaluations during training (0 = off)
+  eval_suite: cfg/suites/lmo_basic.yaml
+  eval_seeds: 1
+  runner:                           # passed to rsl_rl's OnPolicyRunner as is
+    num_steps_per_env: 24
+    save_interval: 20
+    check_for_nan: true
+    logger: tensorboard
+    obs_groups:
+      actor: [policy, privileged]
+      critic: [policy, privileged]
+    actor:
+      class_name: MLPModel
+      hidden_dims: [256, 128, 128]
+      activation: elu
+      obs_normalization: true
+      distribution_cfg: {class_name: GaussianDistribution, init_std: 0.8}
+    critic:
+      class_name: MLPModel
+      hidden_dims: [256, 128, 128]
+      activation: elu
+      obs_normalization: true
+    algorithm:
+      class_name: PPO
+      num_learning_epochs: 5
+      num_mini_batches: 4
+      clip_param: 0.2
+      gamma: 0.99
+      lam: 0.95
+      value_loss_coef: 1.0
+      entropy_coef: 0.005
+      learning_rate: 1.0e-3
+      max_grad_norm: 1.0
+      schedule: adaptive
+      desired_kl: 0.01

@@ -1,0 +1,210 @@
+"""Suite evaluation, in process (no Redis): ``python -m twist_lmo.eval <expid | exported-dir> [--checkpoint N]
+[--suite PATH ...] [--seeds K]``.
+
+Every scenario × seed runs as one env of a single batched LmoEnv (nominal physics, no training randomization,
+observation noise as in training), driven by a ScenarioPlayer. Writes ``<run>/eval/<iter>/report.{json,md}``,
+prints the pass/fail table, exits 1 when any scenario fails (2 on bad input).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from twist_lmo.config import ConfigError
+from twist_lmo.env import LmoEnv, command_spec
+from twist_lmo.policy import TrainedActor, load_actor
+from twist_lmo.runs import RunError, write_text
+from twist_lmo.scenario import RobotSample, ScenarioPlayer
+from twist_lmo.suite import METRICS, Suite, SuiteError, load_suite
+
+DEFAULT_SUITES = ("cfg/suites/lmo_basic.yaml", "cfg/suites/wbvla_table3.yaml")
+
+
+def evaluation_config(cfg: dict, num_envs: int, episode_s: float) -> dict:
+    """The training config with the randomization, pushes and random upper-body motion switched off."""
+    c = copy.deepcopy(cfg)
+    e = c["env"]
+    e["num_envs"] = num_envs
+    e["episode_length_s"] = float(episode_s)
+    e["push"]["enabled"] = False
+    for term in e["randomization"].values():
+        term["enabled"] = False
+    e["upper_body"]["clip_p"] = 0.0
+    e["upper_body"]["amplitude"] = [0.0, 0.0]
+    return c
+
+
+def run_suites(policy, cfg: dict, suites: list[Suite], seeds: int = 3, threads: int | None = None) -> dict:
+    """Run every scenario of every suite for ``seeds`` seeds at once; returns the report dict."""
+    jobs = [(s, sc, k) for s in suites for sc in s.scenarios for k in range(seeds)]
+    horizon = max(sc.max_duration_s for _, sc, _ in jobs) + 2.0
+    env = LmoEnv(evaluation_config(cfg, len(jobs), horizon), seed=1000, threads=threads)
+    schema_groups = policy.obs_groups
+    env.schema.check_compatible(policy.schema, schema_groups, what="policy")
+    obs = env.reset()
+    s = env.state
+    players = [ScenarioPlayer(sc, env.command_spec, s.base_pos[i, :2], float(s.yaw[i]), seed=k) for i, (_, sc, k) in enumerate(jobs)]
+    ids = np.arange(len(jobs))
+    stand = np.array([0.0, 0.0, 0.0, env.command_spec.stand_height])
+    policy.reset(np.ones(len(jobs), bool))
+    t0 = time.time()
+    while not all(p.done for p in players):
+        ticks = [p.command() if not p.done else None for p in players]
+        u = np.stack([t.u if t else stand for t in ticks])
+        env.commands.set_external(ids, u)
+        ub = np.stack([t.upper_body if (t and t.upper_body is not None) else np.zeros(11) for t in ticks])
+        env.upper_body.set_external(ids, ub)
+        env.set_payload(ids, np.array([t.payload if t else (0.0, 0.0, 0.0) for t in ticks]))
+        env.set_wrench(ids, env.robot.torso_body_id, np.stack([t.wrench if t else np.zeros(6) for t in ticks]))
+        obs, _, dones, extras = env.step(policy.act(obs))
+        policy.reset(dones)
+        fell = dones & ~extras["time_outs"]
+        s = env.state
+        for i, p in enumerate(players):
+            if not p.done:
+                p.observe(robot_sample(s, i, bool(fell[i])))
+    report: dict = {"seeds": seeds, "wall_s": round(time.time() - t0, 2), "suites": {}}
+    for suite in suites:
+        rows = {}
+        for sc in suite.scenarios:
+            results = [(p, p.metrics()) for p, (su, sc2, _) in zip(players, jobs) if su is suite and sc2 is sc]
+            verdicts = [p.passed(m) for p, m in results]
+            rows[sc.name] = {
+                "passed": all(v[0] for v in verdicts),
+                "seeds_passed": sum(v[0] for v in verdicts),
+                "failures": sorted({f for v in verdicts for f in v[1]}),
+                "thresholds": sc.thresholds,
+                "mean": {k: float(np.mean([m[k] for _, m in results])) for k in METRICS},
+                "worst": {k: float(np.max([m[k] for _, m in results])) for k in METRICS},
+                "per_seed": [m for _, m in results],
+            }
+        report["suites"][suite.name] = {"path": str(suite.path), "scenarios": rows, "passed": all(r["passed"] for r in rows.values())}
+    report["passed"] = all(s["passed"] for s in report["suites"].values())
+    return report
+
+
+def robot_sample(s, i: int, fell: bool) -> RobotSample:
+    return RobotSample(
+        xy=s.base_pos[i, :2].copy(),
+        yaw=float(s.yaw[i]),
+        planar_speed=float(np.hypot(*s.base_lin_vel[i, :2])),
+        yaw_rate=float(s.base_ang_vel[i, 2]),
+        height=float(s.base_pos[i, 2]),
+        com_xy=s.com[i, :2].copy(),
+        torso_ang_vel=s.torso_ang_vel[i].copy(),
+        touchdowns=int(s.first_contact[i].sum()),
+        fell=fell,
+    )
+
+
+SHOWN = ("position_error_m", "heading_error_rad", "overshoot_m", "extra_touchdowns", "settle_time_s", "height_error_m", "com_sway_rms_m", "torso_ang_vel_rms")
+
+
+def format_report(report: dict) -> str:
+    lines = []
+    for name, suite in report["suites"].items():
+        lines.append(f"### {name} ({'PASS' if suite['passed'] else 'FAIL'}, {report['seeds']} seeds)\n")
+        lines.append("| scenario | result | seeds | " + " | ".join(SHOWN) + " | failures |")
+        lines.append("|---|---|---|" + "---|" * len(SHOWN) + "---|")
+        for sc, r in suite["scenarios"].items():
+            cells = []
+            for k in SHOWN:
+                v = r["worst"][k]
+                lim = r["thresholds"].get(k)
+                cells.append(f"{v:.3f}" + (f" (≤{lim:g})" if lim is not None else ""))
+            lines.append(
+                f"| {sc} | {'pass' if r['passed'] else 'FAIL'} | {r['seeds_passed']}/{report['seeds']} | "
+                + " | ".join(cells)
+                + f" | {'; '.join(r['failures'])} |"
+            )
+        lines.append("")
+    lines.append("Worst value over seeds; thresholds in parentheses. Metrics: docs/suites.md.")
+    return "\n".join(lines)
+
+
+def write_report(report: dict, out_dir: Path, header: str = "") -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_text(out_dir / "report.json", json.dumps(report, indent=1))
+    write_text(out_dir / "report.md", (header + "\n\n" if header else "") + format_report(report) + "\n")
+
+
+def count_passes(report: dict) -> dict[str, tuple[int, int]]:
+    return {n: (sum(r["passed"] for r in s["scenarios"].values()), len(s["scenarios"])) for n, s in report["suites"].items()}
+
+
+def periodic_evaluation(cfg: dict, expid: str, device: str):
+    """An iteration callback for training: evaluate the live actor on the configured suite, log the passes."""
+    suites = [load_suite(cfg["train"]["eval_suite"], command_spec(cfg))]
+    seeds = int(cfg["train"]["eval_seeds"])
+
+    def evaluate(runner, it: int) -> None:
+        d = Path(runner.logger.log_dir)
+        actor = TrainedActor(runner.alg.actor, cfg, runner.env.env.schema, it, d, None, device)
+        runner.alg.eval_mode()
+        try:
+            report = run_suites(actor, cfg, suites, seeds)
+        finally:
+            runner.alg.train_mode()
+        write_report(report, d / "eval" / str(it), f"# {expid} iteration {it} (during training)")
+        passes = count_passes(report)
+        elapsed = runner.clock()[0]
+        hist = d / "eval" / "history.csv"
+        new = not hist.exists()
+        with open(hist, "a", newline="") as f:
+            w = csv.writer(f)
+            if new:
+                w.writerow(["iteration", "elapsed_min", "suite", "passed", "total"])
+            for name, (ok, total) in passes.items():
+                w.writerow([it, round(elapsed / 60, 2), name, ok, total])
+        print(f"eval it {it}: " + ", ".join(f"{n} {ok}/{tot}" for n, (ok, tot) in passes.items()), flush=True)
+
+    return evaluate
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m twist_lmo.eval", description=__doc__.splitlines()[0])
+    p.add_argument("target", help="experiment id, run folder, or exported directory")
+    p.add_argument("--checkpoint", type=int, default=None)
+    p.add_argument("--suite", action="append", default=None, help=f"suite YAML (repeatable; default {', '.join(DEFAULT_SUITES)})")
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--threads", type=int, default=None)
+    args = p.parse_args(argv)
+    try:
+        if args.seeds < 1:
+            raise ConfigError("--seeds must be >= 1")
+        policy, out_root, label = _load_target(args.target, args.checkpoint)
+        cfg = policy.cfg
+        spec = command_spec(cfg)
+        suites = [load_suite(s, spec) for s in (args.suite or DEFAULT_SUITES)]
+        report = run_suites(policy, cfg, suites, args.seeds, args.threads)
+    except (ConfigError, RunError, SuiteError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    out = out_root / "eval" / str(policy.iteration)
+    write_report(report, out, f"# {label}")
+    print(format_report(report))
+    print(f"report: {out / 'report.md'}")
+    return 0 if report["passed"] else 1
+
+
+def _load_target(target: str, checkpoint: int | None):
+    path = Path(target)
+    if (path / "policy.json").is_file():
+        from twist_lmo.deploy import ExportedPolicyAdapter  # noqa: PLC0415 (export stage is optional here)
+
+        policy = ExportedPolicyAdapter.load(path)
+        return policy, path, f"exported policy {path}"
+    policy = load_actor(target, checkpoint)
+    return policy, policy.run_dir, f"{policy.run_dir.name} checkpoint {policy.checkpoint.name}"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

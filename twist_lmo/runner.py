@@ -1,0 +1,125 @@
+"""rsl-rl's OnPolicyRunner, extended for twist_lmo runs (by subclassing; rsl-rl's loop is used as it is):
+
+- checkpoints written atomically;
+- one console line per iteration and a CSV of per-iteration figures (the rsl-rl block goes to TensorBoard only);
+- a wall-clock limit (``train.max_minutes``), checked every iteration, that saves and stops cleanly;
+- a training-progress signal for curricula, and periodic callbacks (suite evaluation).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import statistics
+import time
+from pathlib import Path
+from typing import Callable
+
+import torch
+from rsl_rl.runners import OnPolicyRunner
+from rsl_rl.utils.logger import Logger
+
+from twist_lmo.runs import save_checkpoint
+
+
+class StopTraining(Exception):
+    """Raised from an iteration callback to end ``learn`` after a checkpoint was written."""
+
+
+class CompactLogger(Logger):
+    """rsl-rl's Logger with its console block replaced by one line and a CSV row per iteration."""
+
+    def configure(self, csv_path: Path, term_names: list[str], clock: Callable[[], tuple[float, float]]) -> None:
+        self.csv_path = csv_path
+        self.term_names = term_names
+        self.clock = clock  # () -> (elapsed_s, limit_s)
+        self.columns = ["iteration", "elapsed_s", "env_steps", "steps_per_s", "mean_return", "mean_episode_length", "fell"]
+        self.columns += [f"rew_{t}" for t in term_names]
+        if not csv_path.exists():
+            with open(csv_path, "w", newline="") as f:
+                csv.writer(f).writerow(self.columns)
+
+    def _extras_means(self) -> dict[str, float]:
+        sums: dict[str, list[float]] = {}
+        for ep in self.ep_extras:
+            for k, v in ep.items():
+                sums.setdefault(k, []).append(float(v))
+        return {k: sum(v) / len(v) for k, v in sums.items()}
+
+    def log(self, it, start_it, total_it, collect_time, learn_time, loss_dict, stats_dict, **kw) -> None:
+        extras = self._extras_means()
+        with contextlib.redirect_stdout(io.StringIO()):
+            super().log(it, start_it, total_it, collect_time, learn_time, loss_dict, stats_dict, **kw)
+        if self.writer is None:
+            return
+        steps = self.cfg["num_steps_per_env"] * self.num_envs
+        rew = self.step_buffers.get("Training/mean_reward")
+        mean_ret = statistics.mean(rew) if rew else float("nan")
+        mean_len = statistics.mean(self.length_buffer) if self.length_buffer else float("nan")
+        fps = steps / max(collect_time + learn_time, 1e-9)
+        elapsed, limit = self.clock()
+        eta = max(limit - elapsed, 0.0)
+        terms = {t: extras.get(f"Episode_Reward/{t}", float("nan")) for t in self.term_names}
+        main = sorted(terms.items(), key=lambda kv: -abs(kv[1]) if kv[1] == kv[1] else 0)[:4]
+        print(
+            f"it {it:5d} | {fps:7.0f} steps/s | return {mean_ret:8.2f} | ep len {mean_len:6.1f} | fell {extras.get('Episode_Termination/fell', float('nan')):.2f} | "
+            + " ".join(f"{k} {v:+.3f}" for k, v in main)
+            + f" | {elapsed / 60:5.1f} min, ETA {eta / 60:4.1f} min",
+            flush=True,
+        )
+        row = [it, round(elapsed, 1), self.tot_timesteps, round(fps), mean_ret, mean_len, extras.get("Episode_Termination/fell", "")]
+        row += [terms[t] for t in self.term_names]
+        with open(self.csv_path, "a", newline="") as f:
+            csv.writer(f).writerow(row)
+
+
+class LmoRunner(OnPolicyRunner):
+    def __init__(self, env, train_cfg: dict, log_dir: str, device: str, term_names: list[str], max_minutes: float | None):
+        super().__init__(env, train_cfg, log_dir=log_dir, device=device)
+        self.max_seconds = None if not max_minutes else float(max_minutes) * 60.0
+        self.elapsed_before = 0.0  # training seconds spent in earlier (resumed) sessions
+        self.session_start = time.monotonic()
+        self.logger.__class__ = CompactLogger  # the Logger built by OnPolicyRunner, with our console/CSV output
+        self.logger.configure(Path(log_dir) / "progress.csv", term_names, self.clock)
+        self.iteration_callbacks.append(LmoRunner._after_iteration)
+        self.periodic: list[tuple[int, Callable[["LmoRunner", int], None]]] = []
+
+    def clock(self) -> tuple[float, float]:
+        elapsed = self.elapsed_before + time.monotonic() - self.session_start
+        return elapsed, self.max_seconds or float("inf")
+
+    def save(self, path: str, infos: dict | None = None) -> None:
+        saved = self.alg.save()
+        saved["iter"] = self.current_learning_iteration
+        saved["infos"] = {**(infos or {}), "elapsed_s": self.clock()[0]}
+        save_checkpoint(saved, Path(path))
+
+    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None) -> dict:
+        infos = super().load(path, load_cfg, strict, map_location) or {}
+        self.elapsed_before = float(infos.get("elapsed_s", 0.0))
+        self.session_start = time.monotonic()
+        return infos
+
+    def _after_iteration(self, it: int, loss_dict: dict, stats_dict: dict) -> None:
+        elapsed, limit = self.clock()
+        progress = elapsed / limit if self.max_seconds else 0.0
+        self.env.env.set_progress(progress)
+        for every, fn in self.periodic:
+            if every > 0 and it > 0 and it % every == 0:
+                fn(self, it)
+        if self.max_seconds is not None and elapsed >= self.max_seconds:
+            self.save(str(Path(self.logger.log_dir) / f"model_{it}.pt"))
+            raise StopTraining(f"wall-clock limit of {self.max_seconds / 60:.1f} min reached at iteration {it}")
+
+    def learn_until_done(self, num_iterations: int, init_at_random_ep_len: bool) -> str:
+        try:
+            self.learn(num_iterations, init_at_random_ep_len=init_at_random_ep_len)
+        except StopTraining as stop:
+            return str(stop)
+        return f"{num_iterations} iterations done"
+
+
+def set_torch_threads(threads: int) -> None:
+    if threads > 0:
+        torch.set_num_threads(threads)

@@ -1,0 +1,127 @@
+"""Run folders: ``logs/<expid>/`` with the resolved config, the schema, checkpoints and reports.
+
+Checkpoints are written atomically (temp file in the same folder, fsync, rename), so a run killed at any moment
+leaves only complete ``model_<iter>.pt`` files, and the latest of them is where a re-run resumes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import tempfile
+from pathlib import Path
+
+import torch
+import yaml
+
+from twist_lmo.config import PROJECT_ROOT
+from twist_lmo.schema import ObsSchema
+
+LOGS_DIR = Path(os.environ.get("TWIST_LMO_LOGS", PROJECT_ROOT / "logs"))
+_EXPID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+_CKPT = re.compile(r"^model_(\d+)\.pt$")
+
+
+class RunError(ValueError):
+    """A run folder or checkpoint problem; the message names the path."""
+
+
+def validate_expid(expid: str) -> str:
+    if not isinstance(expid, str) or not _EXPID.match(expid) or ".." in expid:
+        raise RunError(
+            f"invalid experiment id {expid!r}: use 1-64 letters, digits, '_', '-' or '.', starting with a letter or digit"
+        )
+    return expid
+
+
+def run_dir(expid: str) -> Path:
+    return LOGS_DIR / validate_expid(expid)
+
+
+def existing_run(expid: str) -> Path:
+    d = run_dir(expid)
+    if not (d / "config.yaml").is_file():
+        raise RunError(f"no run '{expid}': {d} has no config.yaml (train it first, e.g. bash train_teacher.sh {expid})")
+    return d
+
+
+def checkpoints(d: Path) -> dict[int, Path]:
+    out = {}
+    for p in d.glob("model_*.pt"):
+        m = _CKPT.match(p.name)
+        if m:
+            out[int(m.group(1))] = p
+    return dict(sorted(out.items()))
+
+
+def checkpoint_path(d: Path, iteration: int | None = None) -> Path:
+    ckpts = checkpoints(d)
+    if not ckpts:
+        raise RunError(f"run {d.name} has no checkpoint (no model_<iter>.pt in {d})")
+    if iteration is None:
+        return ckpts[max(ckpts)]
+    if iteration not in ckpts:
+        raise RunError(f"run {d.name} has no checkpoint {iteration}; available: {list(ckpts)}")
+    return ckpts[iteration]
+
+
+def atomic_write_bytes(path: Path, write) -> None:
+    """Call ``write(file)`` on a temp file next to ``path``, then rename it into place."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_checkpoint(obj: dict, path: Path) -> None:
+    atomic_write_bytes(path, lambda f: torch.save(obj, f))
+
+
+def load_checkpoint(path: Path, map_location: str = "cpu") -> dict:
+    try:
+        data = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as e:  # torch raises many kinds on a truncated or foreign file
+        raise RunError(f"checkpoint {path} is corrupt or not a twist_lmo checkpoint: {type(e).__name__}: {e}") from e
+    if not isinstance(data, dict) or "actor_state_dict" not in data:
+        raise RunError(f"checkpoint {path} is not a twist_lmo checkpoint (no actor_state_dict)")
+    return data
+
+
+def write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, lambda f: f.write(text.encode()))
+
+
+def save_run_files(d: Path, cfg: dict, schema: ObsSchema) -> None:
+    d.mkdir(parents=True, exist_ok=True)
+    write_text(d / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
+    write_text(d / "schema.json", json.dumps(schema.to_dict(), indent=1))
+
+
+def load_run_config(d: Path) -> dict:
+    with open(d / "config.yaml") as f:
+        return yaml.safe_load(f)
+
+
+def load_run_schema(d: Path) -> ObsSchema:
+    p = d / "schema.json"
+    if not p.is_file():
+        raise RunError(f"run {d.name} has no schema.json")
+    return ObsSchema.from_dict(json.loads(p.read_text()))
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"

@@ -1,0 +1,100 @@
+"""Teacher training: ``python -m twist_lmo.train <expid> [device] [key=value ...] [--fresh]``.
+
+Re-running an existing expid resumes from its latest checkpoint with the saved config (command-line overrides
+still apply on top, e.g. a longer ``train.max_minutes``); ``--fresh`` starts over in an empty folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+
+import torch
+
+from twist_lmo.config import ConfigError, load_config, merge, parse_override
+from twist_lmo.env import LmoEnv
+from twist_lmo.runner import LmoRunner, set_torch_threads
+from twist_lmo.runs import RunError, checkpoint_path, checkpoints, load_run_config, run_dir, save_run_files
+from twist_lmo.vecenv import RslVecEnv
+
+
+def check_device(device: str) -> str:
+    if device == "cpu":
+        return device
+    if device.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise ConfigError(f"device '{device}' requested but torch sees no CUDA GPU (torch {torch.__version__})")
+        return device
+    raise ConfigError(f"device must be 'cpu' or 'cuda[:N]', got '{device}'")
+
+
+def resolve_run_config(expid: str, cfg_name: str, overrides: list[str], fresh: bool) -> tuple[dict, bool]:
+    """The config of a new run, or of the run being resumed (plus overrides). Returns (cfg, resuming)."""
+    d = run_dir(expid)
+    if fresh and d.exists():
+        shutil.rmtree(d)
+    if d.exists() and checkpoints(d) and (d / "config.yaml").is_file():
+        cfg = load_run_config(d)
+        for o in overrides:
+            cfg = merge(cfg, parse_override(o))
+        return cfg, True
+    return load_config(cfg_name, overrides), False
+
+
+def build_runner(cfg: dict, expid: str, device: str) -> tuple[LmoRunner, LmoEnv]:
+    t = cfg["train"]
+    set_torch_threads(int(t["torch_threads"]))
+    torch.manual_seed(int(t["seed"]))
+    env = LmoEnv(cfg)
+    env.check_schema()
+    print(env.schema.format(), flush=True)
+    d = run_dir(expid)
+    save_run_files(d, cfg, env.schema)
+    vec = RslVecEnv(env, device=device)
+    runner_cfg = dict(t["runner"])
+    term_names = [name for name, *_ in env.reward_terms]
+    runner = LmoRunner(vec, runner_cfg, log_dir=str(d), device=device, term_names=term_names, max_minutes=t["max_minutes"])
+    return runner, env
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m twist_lmo.train", description=__doc__.splitlines()[0])
+    p.add_argument("expid")
+    p.add_argument("device", nargs="?", default="cpu")
+    p.add_argument("overrides", nargs="*", help="key.sub=value config overrides")
+    p.add_argument("--fresh", action="store_true", help="delete an existing run of this expid and start over")
+    p.add_argument("--config", default="teacher", help="config name in cfg/ (default: teacher)")
+    args = p.parse_args(argv)
+    # argparse puts a first override in 'device' when the device is omitted
+    if "=" in args.device:
+        args.overrides.insert(0, args.device)
+        args.device = "cpu"
+    try:
+        device = check_device(args.device)
+        cfg, resuming = resolve_run_config(args.expid, args.config, args.overrides, args.fresh)
+        runner, env = build_runner(cfg, args.expid, device)
+        d = run_dir(args.expid)
+        if resuming:
+            ckpt = checkpoint_path(d)
+            runner.load(str(ckpt), map_location=device)
+            print(f"resuming {args.expid} from {ckpt.name} (iteration {runner.current_learning_iteration})", flush=True)
+        every = int(cfg["train"]["eval_interval"])
+        if every > 0:
+            from twist_lmo.eval import periodic_evaluation  # noqa: PLC0415 (eval imports this module)
+
+            runner.periodic.append((every, periodic_evaluation(cfg, args.expid, device)))
+        t = cfg["train"]
+        done = runner.current_learning_iteration + 1 if runner.current_learning_iteration is not None else 0
+        remaining = max(int(t["max_iterations"]) - done, 0)
+        print(f"training {args.expid} on {device}: {env.num_envs} envs, up to {remaining} iterations, {t['max_minutes']} min", flush=True)
+        why = runner.learn_until_done(remaining, init_at_random_ep_len=not resuming)
+        print(f"stopped: {why}; checkpoints in {d}", flush=True)
+    except (ConfigError, RunError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
