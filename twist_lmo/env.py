@@ -12,6 +12,8 @@ No per-env Python loop runs on this path. Arrays are numpy float64; the rsl-rl a
 
 from __future__ import annotations
 
+import inspect
+
 import mujoco
 import mujoco.batch
 import numpy as np
@@ -89,6 +91,10 @@ def _weighted_terms(section: dict, registry: dict, key: str) -> list[tuple[str, 
         weight = tcfg.pop("weight", 1.0)
         if not isinstance(weight, (int, float)):
             raise ConfigError(f"config key '{key}.{name}.weight' must be a number, got {weight!r}")
+        accepted = set(inspect.signature(registry[name]).parameters) - {"s", "ctx", "ids", "rng"}
+        unknown = set(tcfg) - accepted
+        if unknown:
+            raise ConfigError(f"config key '{key}.{name}' has unknown parameters {sorted(unknown)} (accepted: {sorted(accepted)})")
         out.append((name, registry[name], float(weight), tcfg))
     return out
 
@@ -224,7 +230,7 @@ class LmoEnv:
         ids = np.arange(self.num_envs) if ids is None else np.asarray(ids, np.int64)
         self._reset_envs(ids)
         self.state = self._read_state(advance=False)
-        return self._observe(self.state, reset_ids=ids)
+        return self._observe(self.state, reset_ids=ids, advance=False)
 
     def _reset_envs(self, ids: np.ndarray) -> None:
         if len(ids) == 0:
@@ -416,19 +422,23 @@ class LmoEnv:
         """The deployable observation frame (raw units, schema order), before noise, lag and scaling."""
         return np.concatenate([obs_terms.TERMS[t.name][0](s) for t in self.schema["policy"].terms], axis=1)
 
-    def _observe(self, s: State, reset_ids: np.ndarray) -> dict:
+    def _observe(self, s: State, reset_ids: np.ndarray, advance: bool = True) -> dict:
+        """Observations of all envs. ``advance`` pushes a new frame into every env's lag and history buffers
+        (a step); without it only the ``reset_ids`` buffers are refilled and the others stay as they are."""
         n = self.num_envs
         frame = self.raw_frame(s)
         if self._noise_enabled:
             frame = frame + self.rng.uniform(-1.0, 1.0, frame.shape) * self._frame_noise
-        self.frame_lag[:, 1:] = self.frame_lag[:, :-1]
-        self.frame_lag[:, 0] = frame
+        if advance:
+            self.frame_lag[:, 1:] = self.frame_lag[:, :-1]
+            self.frame_lag[:, 0] = frame
         if len(reset_ids):
             self.frame_lag[reset_ids] = frame[reset_ids, None]
         lagged = self.frame_lag[np.arange(n), self.events.sensor_lag]
         scaled = np.clip(lagged * self._frame_scale, -self._frame_clip, self._frame_clip)
-        self.history[:, :-1] = self.history[:, 1:]
-        self.history[:, -1] = scaled
+        if advance:
+            self.history[:, :-1] = self.history[:, 1:]
+            self.history[:, -1] = scaled
         if len(reset_ids):
             self.history[reset_ids] = scaled[reset_ids, None]
         priv = np.concatenate([obs_terms.TERMS[t.name][0](s) for t in self._priv.terms], axis=1)

@@ -1,0 +1,20 @@
+"""Shared fixtures. Runs go to a temporary logs folder (TWIST_LMO_LOGS is read when twist_lmo.runs is imported)."""
+
+import os
+import tempfile
+
+os.environ.setdefault("TWIST_LMO_LOGS", tempfile.mkdtemp(prefix="twist_lmo_test_logs_"))
+
+import pytest  # noqa: E402
+
+from twist_lmo.config import load_config  # noqa: E402
+
+
+@pytest.fixture
+def cfg():
+    return load_config("env", ["env.threads=1"])
+
+
+@pytest.fixture
+def teacher_cfg():
+    return load_config("teacher", ["env.threads=1"])

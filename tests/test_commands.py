@@ -1,0 +1,90 @@
+"""Reference shaping properties, primitives and the command sampler."""
+
+import numpy as np
+import pytest
+
+from twist_lmo.commands import PRIMITIVES, CommandSampler, CommandSpec, label_primitive, primitive_command, shape_reference
+
+
+@pytest.fixture
+def spec(cfg):
+    return CommandSpec.from_cfg(cfg, 0.02)
+
+
+def run(spec, u, steps, ref=None):
+    ref = np.array([[0.0, 0.0, 0.0, spec.stand_height]]) if ref is None else ref
+    out = [ref]
+    for _ in range(steps):
+        ref = shape_reference(ref, np.asarray(u, float)[None], spec)
+        out.append(ref)
+    return np.concatenate(out)
+
+
+def test_sign_follows_flag_and_reaches_cruise(spec):
+    for axis in range(3):
+        for sign in (-1, 1):
+            u = [0, 0, 0, spec.stand_height]
+            u[axis] = sign
+            refs = run(spec, u, 200)
+            assert np.all(np.sign(refs[1:, axis]) == sign)
+            assert refs[-1, axis] == pytest.approx(sign * spec.cruise[axis])
+
+
+def test_rate_is_bounded_and_continuous_when_flags_switch(spec):
+    u_seq = [[1, 0, 0, 0.78]] * 30 + [[-1, 1, -1, 0.62]] * 30 + [[0, 0, 1, 0.78]] * 30
+    ref = np.array([[0.0, 0.0, 0.0, spec.stand_height]])
+    refs = [ref]
+    for u in u_seq:
+        ref = shape_reference(ref, np.array([u], float), spec)
+        refs.append(ref)
+    d = np.abs(np.diff(np.concatenate(refs), axis=0))
+    limits = np.append(spec.accel * spec.dt, spec.height_rate * spec.dt)
+    assert np.all(d <= limits + 1e-12)
+
+
+def test_exactly_zero_after_stop(spec):
+    moving = run(spec, [1, 1, 1, spec.stand_height], 100)
+    stopped = run(spec, [0, 0, 0, spec.stand_height], 100, ref=moving[-1:])
+    n = int(np.ceil(spec.cruise.max() / (spec.accel.min() * spec.dt)))
+    assert np.all(stopped[n:, :3] == 0.0)
+
+
+def test_height_approaches_smoothly_and_exactly(spec):
+    lo = spec.height_range[0]
+    refs = run(spec, [0, 0, 0, lo], 200)
+    assert np.all(np.diff(refs[:, 3]) <= 0)
+    assert refs[-1, 3] == lo
+
+
+def test_primitives_table_and_labels(spec):
+    for name in PRIMITIVES:
+        for sign in (1, -1):
+            u = primitive_command(name, spec, sign)
+            assert label_primitive(u, spec) == name
+    assert label_primitive([0, 0, 0, spec.stand_height], spec) == "stabilize"
+    with pytest.raises(ValueError, match="unknown primitive"):
+        primitive_command("dance", spec)
+
+
+def test_validate_rejects_bad_commands(spec):
+    with pytest.raises(ValueError, match="flags"):
+        spec.validate(np.array([0.5, 0, 0, 0.7]))
+    with pytest.raises(ValueError, match="height"):
+        spec.validate(np.array([0, 0, 0, 2.0]))
+
+
+def test_sampler_produces_start_hold_stop_stand_and_squat(cfg, spec):
+    sampler = CommandSampler(cfg, spec, 256, np.random.default_rng(0))
+    sampler.reset(np.arange(256))
+    seen = []
+    for _ in range(1500):
+        sampler.step(0.02)
+        seen.append(sampler.u.copy())
+    seen = np.stack(seen)
+    assert set(np.unique(seen[..., :3])) <= {-1.0, 0.0, 1.0}
+    moving = np.any(seen[..., :3] != 0, axis=2)
+    assert moving.mean() > 0.3 and (~moving).mean() > 0.2
+    assert np.any(seen[..., 3] < spec.stand_height - 0.05)
+    starts = (~moving[:-1] & moving[1:]).sum()
+    stops = (moving[:-1] & ~moving[1:]).sum()
+    assert starts > 100 and stops > 100

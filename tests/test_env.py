@@ -1,0 +1,133 @@
+"""The batched LMO env on the real model: determinism, partial resets, schema, terminations, time-outs."""
+
+import numpy as np
+import pytest
+
+from twist_lmo.config import load_config
+from twist_lmo.env import LmoEnv
+from twist_lmo.schema import ObsSchema, SchemaMismatch
+
+
+def rollout(env, steps, seed=0):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(steps):
+        obs, rew, done, _ = env.step(rng.uniform(-0.5, 0.5, (env.num_envs, env.num_actions)))
+        out.append((obs["policy"].copy(), obs["privileged"].copy(), rew.copy(), done.copy()))
+    return out
+
+
+def test_deterministic_under_seed(cfg):
+    a = rollout(LmoEnv(cfg, num_envs=6, seed=3), 40)
+    b = rollout(LmoEnv(cfg, num_envs=6, seed=3), 40)
+    for x, y in zip(a, b):
+        for u, v in zip(x, y):
+            np.testing.assert_array_equal(u, v)
+    c = rollout(LmoEnv(cfg, num_envs=6, seed=4), 40)
+    assert not np.array_equal(a[-1][0], c[-1][0])
+
+
+def test_resetting_some_envs_leaves_the_others_bit_identical():
+    cfg = load_config("env", ["env.threads=1", "env.observation_noise=false", "env.push.enabled=false"])
+    env_a, env_b = LmoEnv(cfg, num_envs=4, seed=0), LmoEnv(cfg, num_envs=4, seed=0)
+    ids, others = np.arange(4), np.array([1, 3])
+    u = np.array([[1.0, 0.0, 0.0, 0.78]] * 4)
+    for env in (env_a, env_b):  # fixed commands and upper body: no random draws after this point for envs 1, 3
+        env.commands.set_external(ids, u)
+        env.upper_body.set_external(ids, np.zeros((4, 11)))
+    actions = np.full((4, 12), 0.1)
+    for _ in range(10):
+        env_a.step(actions)
+        env_b.step(actions)
+    buffers = ("history", "frame_lag", "action_history", "reference", "gait_phase", "episode_length_buf", "feet_air_time")
+    before = {k: getattr(env_b, k)[others].copy() for k in buffers}
+    qpos_before, qvel_before = env_b.batch.bind("qpos")[others].copy(), env_b.batch.bind("qvel")[others].copy()
+    env_b.reset(np.array([0, 2]))
+    env_b.commands.set_external(np.array([0, 2]), u[:2])
+    np.testing.assert_array_equal(env_b.batch.bind("qpos")[others], qpos_before)
+    np.testing.assert_array_equal(env_b.batch.bind("qvel")[others], qvel_before)
+    for k in buffers:
+        np.testing.assert_array_equal(getattr(env_b, k)[others], before[k], err_msg=k)
+    for _ in range(10):
+        oa, *_ = env_a.step(actions)
+        ob, *_ = env_b.step(actions)
+    np.testing.assert_array_equal(env_a.batch.bind("qpos")[others], env_b.batch.bind("qpos")[others])
+    np.testing.assert_array_equal(oa["policy"][others], ob["policy"][others])
+    np.testing.assert_array_equal(oa["privileged"][others], ob["privileged"][others])
+
+
+def test_reset_state_is_the_default_pose(cfg):
+    env = LmoEnv(load_config("env", ["env.threads=1", "env.init_joint_noise=0"]), num_envs=3)
+    np.testing.assert_allclose(env.state.joint_pos, np.tile(env.robot.default_joint_pos, (3, 1)))
+    assert np.all(env.episode_length_buf == 0)
+
+
+@pytest.mark.parametrize("history", [0, 5])
+def test_schema_sizes_and_history_order(history):
+    cfg = load_config("env", ["env.threads=1", f"env.short_history_length={history}", "env.observation_noise=false",
+                              "env.randomization.sensor_lag.enabled=false"])
+    env = LmoEnv(cfg, num_envs=2)
+    pol = env.schema["policy"]
+    assert pol.frame_size == 4 + 4 + 2 + 3 + 3 + 23 + 23 + 12
+    obs = env.reset()
+    assert obs["policy"].shape == (2, pol.frame_size * (history + 1))
+    assert obs["privileged"].shape == (2, env.schema["privileged"].size)
+    frames = []
+    for _ in range(history + 2):
+        obs, *_ = env.step(np.zeros((2, 12)))
+        frames.append(np.clip(env.raw_frame(env.state) * pol.vector("scale"), -pol.vector("clip"), pol.vector("clip")))
+    stacked = obs["policy"].reshape(2, history + 1, pol.frame_size)
+    np.testing.assert_allclose(stacked[:, -1], frames[-1])  # newest last
+    if history:
+        np.testing.assert_allclose(stacked[:, 0], frames[-1 - history])  # oldest first
+    assert "command" in env.schema.format() and "privileged" in env.schema.format()
+
+
+def test_schema_round_trip_and_mismatch_names_the_term(cfg):
+    env = LmoEnv(cfg, num_envs=1)
+    again = ObsSchema.from_dict(env.schema.to_dict())
+    env.schema.check_compatible(again)
+    other = LmoEnv(load_config("env", ["env.threads=1", "env.observations.policy.gait_clock=null"]), num_envs=1)
+    del other.cfg["env"]["observations"]["policy"]["gait_clock"]
+    from twist_lmo.env import build_schema
+
+    smaller = build_schema(other.cfg, other.robot)
+    with pytest.raises(SchemaMismatch, match="'gait_clock'|term 2"):
+        env.schema.check_compatible(smaller)
+
+
+def test_falling_robot_terminates():
+    cfg = load_config("env", ["env.threads=1", "env.push.enabled=false"])
+    env = LmoEnv(cfg, num_envs=2)
+    qvel = env.batch.bind("qvel")
+    qvel[:, 3] = 8.0  # a hard roll kick
+    qvel[:, 1] = 2.0  # and a sideways shove
+    done_seen = np.zeros(2, bool)
+    for _ in range(100):
+        _, _, done, extras = env.step(np.zeros((2, 12)))
+        assert not np.any(extras["time_outs"] & ~done)  # time_outs only ever flags done envs
+        done_seen |= done & ~extras["time_outs"]
+        if done_seen.all():
+            break
+    assert done_seen.all()
+
+
+def test_time_out_is_reported_as_truncation():
+    cfg = load_config("env", ["env.threads=1", "env.episode_length_s=0.2", "env.push.enabled=false"])
+    env = LmoEnv(cfg, num_envs=3)
+    for _ in range(9):
+        _, _, done, extras = env.step(np.zeros((3, 12)))
+        assert not done.any()
+    _, _, done, extras = env.step(np.zeros((3, 12)))
+    assert done.all() and extras["time_outs"].all()
+    assert np.all(env.episode_length_buf == 0)
+
+
+def test_schema_check_names_a_term_with_the_wrong_shape(cfg, monkeypatch):
+    env = LmoEnv(cfg, num_envs=2)
+    from twist_lmo.mdp import observations
+
+    fn, size = observations.TERMS["base_ang_vel"]
+    monkeypatch.setitem(observations.TERMS, "base_ang_vel", (lambda s: fn(s)[:, :2], size))
+    with pytest.raises(SchemaMismatch, match="base_ang_vel"):
+        env.check_schema()

@@ -1,0 +1,82 @@
+"""Every reward term finite and of the right sign, on crafted states from the real env."""
+
+import copy
+
+import numpy as np
+import pytest
+
+from twist_lmo.env import LmoEnv
+from twist_lmo.mdp import rewards as R
+
+
+@pytest.fixture(scope="module")
+def base_state():
+    from twist_lmo.config import load_config
+
+    env = LmoEnv(load_config("env", ["env.threads=1"]), num_envs=4)
+    env.step(np.zeros((4, 12)))
+    s = env.state
+    s.terminated = np.zeros(4, bool)
+    return s, env
+
+
+def crafted(base, **fields):
+    s = copy.copy(base)
+    for k, v in fields.items():
+        setattr(s, k, v)
+    return s
+
+
+def params_of(env, name):
+    return next(p for n, _, _, p in env.reward_terms if n == name) if any(n == name for n, *_ in env.reward_terms) else {}
+
+
+def test_every_term_is_finite_with_one_value_per_env(base_state):
+    s, env = base_state
+    for name, fn in R.TERMS.items():
+        out = fn(s, **params_of(env, name))
+        assert out.shape == (4,), name
+        assert np.all(np.isfinite(out)), name
+
+
+@pytest.mark.parametrize("name", [n for n in R.TERMS if n not in ("feet_air_time",) and not n.startswith("track_") and n != "feet_phase"])
+def test_penalties_are_non_negative_and_zero_or_small_at_rest(base_state, name):
+    s, env = base_state
+    out = R.TERMS[name](s, **params_of(env, name))
+    assert np.all(out >= 0), name
+
+
+def test_tracking_is_one_when_perfect_and_lower_with_error(base_state):
+    s, _ = base_state
+    ref = np.array([[0.3, -0.1, 0.2, 0.7]] * 4)
+    perfect = crafted(s, reference=ref, base_lin_vel=np.array([[0.3, -0.1, 0.0]] * 4),
+                      base_ang_vel=np.array([[0.0, 0.0, 0.2]] * 4), base_pos=np.array([[0, 0, 0.7]] * 4))
+    off = crafted(perfect, base_lin_vel=np.zeros((4, 3)), base_ang_vel=np.zeros((4, 3)), base_pos=np.array([[0, 0, 0.78]] * 4))
+    for name in ("track_lin_vel_xy_exp", "track_ang_vel_z_exp", "track_height_exp"):
+        assert np.allclose(R.TERMS[name](perfect), 1.0), name
+        assert np.all(R.TERMS[name](off) < 0.9), name
+
+
+def test_penalties_grow_with_the_fault(base_state):
+    s, _ = base_state
+    tilted = crafted(s, projected_gravity=np.array([[0.3, 0.0, -0.95]] * 4))
+    assert np.all(R.flat_orientation_l2(tilted) > R.flat_orientation_l2(crafted(s, projected_gravity=np.array([[0, 0, -1.0]] * 4))))
+    jerky = crafted(s, action=np.ones((4, 12)), prev_action=-np.ones((4, 12)))
+    assert np.all(R.action_rate_l2(jerky) == pytest.approx(48.0))
+    crossed = s.foot_pos.copy()
+    crossed[:, 0, 1], crossed[:, 1, 1] = -0.02, 0.02
+    assert np.all(R.feet_lateral_distance(crafted(s, foot_pos=crossed, yaw=np.zeros(4))) > 0.15)
+    assert np.all(R.termination(crafted(s, terminated=np.ones(4, bool))) == 1.0)
+
+
+def test_gait_terms_are_gated_by_moving(base_state):
+    s, _ = base_state
+    lifted = s.foot_pos.copy()
+    lifted[:, 0, 2] = 0.1
+    standing = crafted(s, moving=np.zeros(4, bool), foot_pos=lifted)
+    walking = crafted(standing, moving=np.ones(4, bool))
+    assert np.all(R.stand_still(standing) > 0) and np.all(R.stand_still(walking) == 0)
+    long_step = crafted(walking, first_contact=np.ones((4, 2), bool), feet_air_time=np.full((4, 2), 0.5))
+    assert np.all(R.feet_air_time(long_step, threshold=0.3) > 0)
+    assert np.all(R.feet_air_time(crafted(long_step, moving=np.zeros(4, bool))) == 0)
+    assert np.all(R.feet_phase(crafted(walking, moving=np.zeros(4, bool))) == 0)

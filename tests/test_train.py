@@ -1,0 +1,105 @@
+"""Tiny teacher runs: checkpoints, resume (also after SIGKILL), evaluation report, and clear errors."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from twist_lmo import eval as evaluation
+from twist_lmo import train
+from twist_lmo.runs import LOGS_DIR, RunError, checkpoints, load_checkpoint, run_dir
+
+TINY = ["env.num_envs=8", "env.threads=1", "train.eval_interval=0", "train.runner.num_steps_per_env=8",
+        "train.runner.save_interval=1", "train.torch_threads=1"]
+
+SHORT_SUITE = """
+name: tiny
+scenarios:
+  - name: stand
+    segments: [{primitive: stabilize, duration_s: 0.5}]
+    pass: {position_error_m: 0.5}
+  - name: step
+    segments:
+      - {primitive: approach, until: {distance_m: 0.05}, timeout_s: 0.6}
+      - {primitive: stabilize, duration_s: 0.2}
+"""
+
+
+def progress_rows(d):
+    with open(d / "progress.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
+    assert train.main(["tiny_a", "cpu", *TINY, "train.max_iterations=2", "--fresh"]) == 0
+    d = run_dir("tiny_a")
+    assert sorted(checkpoints(d)) == [0, 1]
+    assert (d / "config.yaml").is_file() and (d / "schema.json").is_file()
+    assert list(d.glob("events.out.tfevents*"))
+    ck = load_checkpoint(checkpoints(d)[1])
+    assert ck["iter"] == 1 and "actor_state_dict" in ck
+    assert [r["iteration"] for r in progress_rows(d)] == ["0", "1"]
+    # resume: same expid continues the iteration count and the CSV
+    assert train.main(["tiny_a", "cpu", "train.max_iterations=4"]) == 0
+    assert max(checkpoints(d)) == 3
+    assert [r["iteration"] for r in progress_rows(d)] == ["0", "1", "2", "3"]
+    suite = tmp_path / "tiny.yaml"
+    suite.write_text(SHORT_SUITE)
+    rc = evaluation.main(["tiny_a", "--suite", str(suite), "--seeds", "2", "--threads", "1"])
+    assert rc in (0, 1)
+    report = d / "eval" / "3" / "report.json"
+    assert report.is_file() and (d / "eval" / "3" / "report.md").is_file()
+    import json
+
+    r = json.loads(report.read_text())
+    assert set(r["suites"]["tiny"]["scenarios"]) == {"stand", "step"}
+    assert len(r["suites"]["tiny"]["scenarios"]["stand"]["per_seed"]) == 2
+
+
+def test_sigkill_mid_run_loses_at_most_one_save_interval():
+    env = dict(os.environ, TWIST_LMO_LOGS=str(LOGS_DIR))
+    cmd = [sys.executable, "-m", "twist_lmo.train", "tiny_kill", "cpu", *TINY, "train.max_iterations=1000", "--fresh"]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    d = run_dir("tiny_kill")
+    deadline = time.time() + 120
+    while time.time() < deadline and not (d.exists() and len(checkpoints(d)) >= 3):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    saved = checkpoints(d)
+    last = max(saved)
+    for p in saved.values():  # every checkpoint on disk is complete (atomic writes)
+        load_checkpoint(p)
+    assert not list(d.glob(".model_*.tmp"))
+    assert train.main(["tiny_kill", "cpu", f"train.max_iterations={last + 3}"]) == 0
+    assert max(checkpoints(d)) == last + 2  # resumed at last + 1, no iteration lost beyond the save interval
+    iters = [int(r["iteration"]) for r in progress_rows(d)]
+    assert iters[-2:] == [last + 1, last + 2]
+
+
+def test_bad_expid_missing_run_and_corrupt_checkpoint(capsys):
+    assert train.main(["../evil", "cpu", *TINY]) == 2
+    assert "invalid experiment id" in capsys.readouterr().err
+    assert evaluation.main(["never_trained"]) == 2
+    assert "no run 'never_trained'" in capsys.readouterr().err
+    assert train.main(["tiny_c", "cpu", *TINY, "train.max_iterations=1", "--fresh"]) == 0
+    d = run_dir("tiny_c")
+    (d / "model_0.pt").write_bytes(b"not a checkpoint")
+    assert evaluation.main(["tiny_c", "--checkpoint", "0"]) == 2
+    assert "corrupt" in capsys.readouterr().err
+    with pytest.raises(RunError, match="no checkpoint 7"):
+        from twist_lmo.runs import checkpoint_path
+
+        checkpoint_path(d, 7)
+
+
+def test_cuda_device_is_refused_clearly_without_a_gpu(capsys):
+    if torch.cuda.is_available():
+        pytest.skip("a GPU is present")
+    assert train.main(["tiny_d", "cuda:0", *TINY]) == 2
+    assert "no CUDA GPU" in capsys.readouterr().err
