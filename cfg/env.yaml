@@ -49,9 +49,9 @@ env:
       action_delay: {}
 
   rewards:                          # weight x term x dt, summed; one line per term
-    track_lin_vel_xy_exp: {weight: 1.5, sigma: 0.35}
-    track_ang_vel_z_exp: {weight: 1.0, sigma: 0.35}
-    track_height_exp: {weight: 1.0, sigma: 0.05}
+    track_lin_vel_xy_exp: {weight: 1.5, sigma: 0.25}
+    track_ang_vel_z_exp: {weight: 1.0, sigma: 0.25}
+    track_height_exp: {weight: 1.0, sigma: 0.1}
     lin_vel_z_l2: {weight: -1.0}
     ang_vel_xy_l2: {weight: -0.05}
     flat_orientation_l2: {weight: -5.0}
@@ -64,9 +64,9 @@ env:
       weight: -0.2
       joints: [left_hip_roll_joint, left_hip_yaw_joint, right_hip_roll_joint, right_hip_yaw_joint]
     feet_air_time: {weight: 0.5, threshold: 0.3}
-    feet_phase: {weight: 1.0, swing_height: 0.08, sigma: 0.03}
+    feet_phase: {weight: 1.0, swing_height: 0.08, sigma: 0.05}
     feet_slip: {weight: -0.25}
-    stand_still: {weight: -0.5}
+    stand_still: {weight: -1.0}
     feet_lateral_distance: {weight: -10.0, min_distance: 0.16}
     termination: {weight: -100.0}
 
@@ -80,7 +80,7 @@ env:
     cadence_s: [1.0, 3.0]
     clip_speed: [0.7, 1.5]          # time warp
     clip_noise: 0.05                # rad
-    amplitude: [0.2, 1.0]           # random-pose amplitude: start .. end of training (curriculum)
+    amplitude: [0.2, 1.0]           # pose and clip amplitude: start .. end of training (curriculum)
     max_deviation:                  # rad, at amplitude 1
       waist_yaw_joint: 0.3
       waist_roll_joint: 0.15
@@ -98,6 +98,7 @@ env:
     enabled: true
     interval_s: [4.0, 8.0]
     max_velocity: 0.5               # m/s added to the base, uniform per axis
+    curriculum_start: 0.3           # fraction of max_velocity at the start of training, 1.0 at the end
 
   randomization:                    # applied per env at reset; each switchable
     friction: {enabled: true, range: [0.4, 1.25]}

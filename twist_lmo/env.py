@@ -211,7 +211,7 @@ class LmoEnv:
 
     # ------------------------------------------------------------------------------------------------------
     def set_progress(self, fraction: float) -> None:
-        """Training progress in [0, 1], for curricula (upper-body amplitude)."""
+        """Training progress in [0, 1], for curricula (upper-body amplitude, push strength)."""
         self.progress = float(fraction)
         self.upper_body.set_progress(fraction)
 
@@ -332,7 +332,8 @@ class LmoEnv:
         self.push_timer -= self.dt
         due = np.flatnonzero(self.push_timer <= 0)
         if len(due):
-            v = self._push["max_velocity"]
+            start = float(self._push["curriculum_start"])
+            v = self._push["max_velocity"] * (start + (1.0 - start) * min(self.progress, 1.0))
             qvel = self._qvel[due]
             qvel[:, :2] += self.rng.uniform(-v, v, (len(due), 2))
             self._qvel[due] = qvel

@@ -4,7 +4,7 @@ Each env is in one of three modes:
 - random: random poses around the default, blended with a smooth-step at a random cadence; the amplitude grows
   with training progress (curriculum);
 - clip: one of a few manipulation-like clips (reach, lift_and_hold, carry, push) replayed with a random time
-  warp and additive noise;
+  warp and additive noise, scaled by the same curriculum amplitude;
 - external: targets set from outside (evaluation scenarios, sim2sim's command server).
 """
 
@@ -153,7 +153,7 @@ class UpperBodyStream:
         a = np.clip(self.pose_t[ids] / self.pose_T[ids], 0.0, 1.0)[:, None]
         a = a * a * (3.0 - 2.0 * a)  # smooth-step: zero velocity at each key
         random_dev = self.pose_from[ids] + (self.pose_to[ids] - self.pose_from[ids]) * a
-        clip_dev = interpolate_clips(self.clip_id[ids], self.clip_t[ids]) + self.clip_noise[ids]
+        clip_dev = interpolate_clips(self.clip_id[ids], self.clip_t[ids]) * self.amplitude + self.clip_noise[ids]
         mode = self.mode[ids][:, None]
         dev = np.where(mode == MODE_RANDOM, random_dev, np.where(mode == MODE_CLIP, clip_dev, self.external[ids]))
         self.targets[ids] = np.clip(self.default + dev, self.low, self.high)
