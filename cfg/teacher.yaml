@@ -40,3 +40,6 @@ train:
       max_grad_norm: 1.0
       schedule: adaptive
       desired_kl: 0.01
+      # Left-right mirror augmentation (rsl-rl's symmetry extension with twist_lmo's mirror rules):
+      # {use_data_augmentation: true, data_augmentation_func: "twist_lmo.mdp.symmetry:mirror_augment"}
+      symmetry_cfg: null
