@@ -1,0 +1,536 @@
+"""Student training: ``python -m twist_lmo.student <expid> <teacher_expid> [device] [key=value ...] [--fresh]``.
+
+Distils a teacher run (``logs/<teacher_expid>/``, latest checkpoint or ``teacher.checkpoint=N``) into a deployable
+student whose actor sees only the ``policy`` observation group (with its own ``env.short_history_length``). Saves
+into ``logs/<expid>/`` like the teacher (config.yaml, schema.json, model_<iter>.pt, progress.csv) plus
+``teacher.json`` (the teacher run and pinned checkpoint) and ``student.csv`` (BC weight / beta / losses per
+iteration). Re-running an existing expid resumes it from its latest checkpoint, with the same teacher checkpoint.
+
+Algorithms (``student.algo``): ``rlbc`` (PPO + scheduled BC toward the teacher on the student's states, default),
+``dagger`` (aggregated, bounded, failure-preferring dataset), ``distill`` (rsl-rl's on-policy Distillation).
+
+The env config is the teacher's saved env section, then the ``env`` keys of cfg/student.yaml, then command-line
+overrides (``student.env_from_teacher``); a setup the teacher cannot serve (other robot/MJCF, joint order, action
+set, control rate, policy/privileged terms) is refused before anything is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import json
+import shutil
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from twist_lmo.config import CFG_DIR, ConfigError, get, load_config, load_yaml, merge, parse_override
+from twist_lmo.env import LmoEnv, build_schema
+from twist_lmo.policy import TrainedActor, load_actor
+from twist_lmo.robot import Robot, resolve_path
+from twist_lmo.runner import LmoRunner, set_torch_threads
+from twist_lmo.runs import (
+    RunError,
+    checkpoint_path,
+    checkpoints,
+    existing_run,
+    load_checkpoint,
+    load_run_config,
+    run_dir,
+    save_run_files,
+    write_text,
+)
+from twist_lmo.schema import ObsGroup, ObsSchema, SchemaMismatch
+from twist_lmo.student_algos import TEACHER_ACTION, DAgger
+from twist_lmo.train import check_device
+from twist_lmo.vecenv import RslVecEnv
+
+ALGOS = ("rlbc", "dagger", "distill")
+POLICIES = ("mlp", "gru", "lstm")
+TEACHER_POLICY = "teacher_policy"  # the teacher's view of the policy group (its own history length); never the actor's
+STUDENT_ACTOR_GROUPS = ["policy"]
+# keys that define what a run *is*: changing them on resume would silently train something else
+FROZEN_ON_RESUME = ("student.algo", "student.policy", "student.rnn", "env.short_history_length", "env.observations", "env.mjcf", "teacher")
+ALGO_CLASSES = {
+    "rlbc": "twist_lmo.student_algos:PPOWithBC",
+    "dagger": "twist_lmo.student_algos:DAgger",
+    "distill": "twist_lmo.student_algos:LmoDistillation",
+}
+
+
+class TeacherMismatch(RunError):
+    """The student's setup is one the teacher cannot serve; the message lists every difference."""
+
+
+# ----------------------------------------------------------------------------------------------------------------
+@dataclass
+class Teacher:
+    actor: TrainedActor
+    checkpoint_data: dict
+    ref: dict
+
+    @property
+    def cfg(self) -> dict:
+        return self.actor.cfg
+
+    @property
+    def schema(self) -> ObsSchema:
+        return self.actor.schema
+
+    @property
+    def actor_groups(self) -> list[str]:
+        return list(self.cfg["train"]["runner"]["obs_groups"]["actor"])
+
+
+def teacher_ref(expid: str, iteration: int | None) -> dict:
+    """The teacher run and the concrete checkpoint a student uses (``iteration`` None = latest)."""
+    try:
+        d = existing_run(expid)
+        ckpt = checkpoint_path(d, iteration)
+    except RunError as e:
+        raise RunError(f"teacher: {e}") from None
+    it = int(ckpt.stem.split("_")[1])
+    return {"expid": expid, "checkpoint": ckpt.name, "iteration": it, "run_dir": str(d)}
+
+
+def load_teacher(ref: dict, device: str = "cpu") -> Teacher:
+    try:
+        actor = load_actor(ref["expid"], ref["iteration"], device)
+    except RunError as e:
+        raise RunError(f"teacher: {e}") from None
+    except (ValueError, SchemaMismatch) as e:
+        raise TeacherMismatch(f"teacher run '{ref['expid']}': {e}") from e
+    bad = [g for g in actor.obs_groups if g not in ("policy", "privileged")]
+    if bad:
+        raise TeacherMismatch(
+            f"teacher run '{ref['expid']}' actor observes groups {bad}; a student env provides only 'policy' and 'privileged'"
+        )
+    actor.model.eval()
+    for p in actor.model.parameters():
+        p.requires_grad_(False)
+    return Teacher(actor, load_checkpoint(actor.checkpoint, map_location=device), dict(ref))
+
+
+# ----------------------------------------------------------------------------------------------------------------
+def _alias(override: str) -> str:
+    """``student.teacher.checkpoint=N`` is accepted for ``teacher.checkpoint=N``."""
+    return override[len("student.") :] if override.startswith("student.teacher.") else override
+
+
+def _override_key(override: str) -> str:
+    return override.split("=", 1)[0].strip()
+
+
+def derive_actor_cfg(cfg: dict) -> None:
+    """Write the actor model of ``student.policy`` (mlp | gru | lstm) into ``train.runner.actor``."""
+    s, runner = cfg["student"], cfg["train"]["runner"]
+    policy = s["policy"]
+    if policy not in POLICIES:
+        raise ConfigError(f"config key 'student.policy' must be one of {POLICIES}, got {policy!r}")
+    actor = runner["actor"]
+    if policy == "mlp":
+        if actor.get("class_name") != "MLPModel":
+            raise ConfigError(
+                f"student.policy=mlp but train.runner.actor.class_name is {actor.get('class_name')!r}; "
+                "use student.policy=gru|lstm for recurrent actors"
+            )
+        return
+    rnn = dict(s["rnn"])
+    runner["actor"] = {
+        "class_name": "RNNModel",
+        "hidden_dims": list(rnn.pop("hidden_dims", actor["hidden_dims"])),
+        "activation": actor.get("activation", "elu"),
+        "obs_normalization": actor.get("obs_normalization", True),
+        "distribution_cfg": copy.deepcopy(actor.get("distribution_cfg")),
+        "rnn_type": policy,
+        **rnn,
+    }
+
+
+def validate_student_cfg(cfg: dict) -> None:
+    s = cfg["student"]
+    if s["algo"] not in ALGOS:
+        raise ConfigError(f"config key 'student.algo' must be one of {ALGOS}, got {s['algo']!r}")
+    if s["policy"] not in POLICIES:
+        raise ConfigError(f"config key 'student.policy' must be one of {POLICIES}, got {s['policy']!r}")
+    groups = cfg["train"]["runner"]["obs_groups"]
+    if list(groups["actor"]) != STUDENT_ACTOR_GROUPS:
+        raise ConfigError(
+            f"config key 'train.runner.obs_groups.actor' is {groups['actor']}: the student actor is the deployable policy "
+            f"and may observe only {STUDENT_ACTOR_GROUPS} (privileged and teacher groups are for the critic and labels)"
+        )
+    bad = [g for g in groups["critic"] if g not in ("policy", "privileged", TEACHER_POLICY)]
+    if bad:
+        raise ConfigError(
+            f"config key 'train.runner.obs_groups.critic': unknown groups {bad} (known: policy, privileged, {TEACHER_POLICY})"
+        )
+
+
+def resolve_student_config(expid: str, teacher_expid: str, overrides: list[str], fresh: bool) -> tuple[dict, dict, bool]:
+    """The config and teacher reference of a new run, or of the run being resumed. Returns (cfg, ref, resuming)."""
+    overrides = [_alias(o) for o in overrides]
+    d = run_dir(expid)
+    if fresh and d.exists():
+        shutil.rmtree(d)
+    if d.exists() and checkpoints(d) and (d / "config.yaml").is_file():
+        if not (d / "teacher.json").is_file():
+            raise RunError(f"run '{expid}' ({d}) exists and is not a student run (no teacher.json); pick another expid or pass --fresh")
+        cfg = load_run_config(d)
+        ref = json.loads((d / "teacher.json").read_text())
+        if ref["expid"] != teacher_expid:
+            raise RunError(
+                f"run '{expid}' was trained from teacher '{ref['expid']}', not '{teacher_expid}'; "
+                "resume with that teacher or pass --fresh"
+            )
+        for o in overrides:
+            key = _override_key(o)
+            new = merge(cfg, parse_override(o))
+            if key.startswith(FROZEN_ON_RESUME) and _get_or_none(new, key) != _get_or_none(cfg, key):
+                raise RunError(f"'{key}' cannot change when resuming run '{expid}' (it defines the run); pass --fresh to start over")
+            cfg = new
+        return cfg, ref, True
+
+    probe = load_config("student", overrides)  # validates every override key against the defaults
+    ref = teacher_ref(teacher_expid, probe["teacher"]["checkpoint"])
+    cfg = load_config("student")
+    if probe["student"]["env_from_teacher"]:
+        tenv = load_run_config(Path(ref["run_dir"]))["env"]
+        env = merge(cfg["env"], tenv, strict=False)
+        for key in ("rewards", "terminations", "randomization"):
+            env[key] = copy.deepcopy(tenv.get(key, env[key]))
+        env["observations"] = copy.deepcopy(tenv["observations"])
+        cfg["env"] = merge(env, load_yaml(CFG_DIR / "student.yaml").get("env") or {}, strict=False)
+    for o in overrides:
+        cfg = merge(cfg, parse_override(o))
+    cfg["teacher"]["expid"] = teacher_expid
+    cfg["teacher"]["checkpoint"] = ref["iteration"]
+    derive_actor_cfg(cfg)
+    validate_student_cfg(cfg)
+    return cfg, ref, False
+
+
+def _get_or_none(cfg: dict, key: str):
+    try:
+        return get(cfg, key)
+    except ConfigError:
+        return None
+
+
+# ----------------------------------------------------------------------------------------------------------------
+def _terms(g: ObsGroup) -> list[tuple]:
+    return [(t.name, t.size, t.scale, t.clip) for t in g.terms]
+
+
+def _term_diff(mine: ObsGroup, theirs: ObsGroup) -> str | None:
+    a, b = _terms(mine), _terms(theirs)
+    for i, (x, y) in enumerate(zip(a, b)):
+        if x != y:
+            fields = ("name", "size", "scale", "clip")
+            what = ", ".join(f"{f} {xv!r} here vs {yv!r} in the teacher" for f, xv, yv in zip(fields, x, y) if xv != yv)
+            return f"term {i} ('{x[0]}'): {what}"
+    if len(a) != len(b):
+        extra = [t[0] for t in (a[len(b):] or b[len(a):])]
+        return f"{len(a)} terms here vs {len(b)} in the teacher (extra: {extra})"
+    return None
+
+
+def check_teacher_compatible(cfg: dict, schema: ObsSchema, teacher: Teacher) -> None:
+    """Refuse a student setup the teacher cannot label correctly; lists every difference found."""
+    tcfg, tschema, name = teacher.cfg, teacher.schema, teacher.ref["expid"]
+    se, te = cfg["env"], tcfg["env"]
+    problems = []
+    if resolve_path(se["mjcf"]).resolve() != resolve_path(te["mjcf"]).resolve():
+        problems.append(f"robot/mjcf: env.mjcf is {se['mjcf']!r} here, {te['mjcf']!r} in the teacher")
+    if schema.meta.get("robot") != tschema.meta.get("robot"):
+        problems.append(f"robot: model '{schema.meta.get('robot')}' here, '{tschema.meta.get('robot')}' in the teacher")
+    sj, tj = list(schema.meta.get("joint_names", [])), list(tschema.meta.get("joint_names", []))
+    if sj != tj:
+        i = next((k for k, (x, y) in enumerate(zip(sj, tj)) if x != y), min(len(sj), len(tj)))
+        problems.append(
+            f"joint order: joint {i} is {sj[i] if i < len(sj) else None!r} here, {tj[i] if i < len(tj) else None!r} in the teacher "
+            f"({len(sj)} vs {len(tj)} joints)"
+        )
+    if schema.meta.get("num_actions") != tschema.meta.get("num_actions"):
+        problems.append(f"action set: {schema.meta.get('num_actions')} actions here, {tschema.meta.get('num_actions')} in the teacher")
+    else:
+        try:
+            mine = Robot.load(se["mjcf"]).describe()["action_joint_names"]
+            theirs = Robot.load(te["mjcf"]).describe()["action_joint_names"]
+            if mine != theirs:
+                problems.append(f"action set: actuated joints {mine} here, {theirs} in the teacher")
+        except (ConfigError, ValueError, OSError) as e:
+            problems.append(f"robot/mjcf: cannot load the teacher's model {te['mjcf']!r}: {e}")
+    for key in ("action_scale", "action_clip", "decimation"):
+        if se[key] != te[key]:
+            what = "control rate" if key == "decimation" else "action set"
+            problems.append(f"{what}: env.{key} is {se[key]} here, {te[key]} in the teacher")
+    diff = _term_diff(schema["policy"], tschema["policy"])
+    if diff:
+        problems.append(f"policy-group terms: {diff}")
+    if "privileged" in teacher.actor_groups:
+        diff = _term_diff(schema["privileged"], tschema["privileged"])
+        if diff:
+            problems.append(f"privileged-group terms (the teacher observes them): {diff}")
+    if problems:
+        raise TeacherMismatch(
+            f"the student setup is incompatible with teacher run '{name}' ({teacher.ref['run_dir']}, {teacher.ref['checkpoint']}):\n  - "
+            + "\n  - ".join(problems)
+        )
+
+
+# ----------------------------------------------------------------------------------------------------------------
+class TeacherPolicyView:
+    """The teacher's policy-group observation computed from the student's.
+
+    Both are stacks of the same scaled frame (terms, scales and clips are checked equal), oldest first. A teacher
+    history no longer than the student's is the newest ``teacher_history + 1`` frames of the student's stack; a
+    longer one is kept here from the newest frame of each step, refilled with copies of the current frame at an
+    episode start, exactly as the env fills its own history.
+    """
+
+    def __init__(self, student: ObsGroup, teacher: ObsGroup, num_envs: int, device: str = "cpu"):
+        if student.frame_size != teacher.frame_size:
+            raise TeacherMismatch(f"policy frame has {student.frame_size} values here, {teacher.frame_size} in the teacher")
+        self.frame = student.frame_size
+        self.hs, self.ht = student.history_length, teacher.history_length
+        self.buffer = None if self.ht <= self.hs else torch.zeros(num_envs, self.ht + 1, self.frame, device=device)
+
+    def __call__(self, policy_obs: torch.Tensor, reset: torch.Tensor) -> torch.Tensor:
+        if self.buffer is None:
+            return policy_obs[:, (self.hs - self.ht) * self.frame :].clone()
+        newest = policy_obs[:, -self.frame :]
+        buf = torch.cat([self.buffer[:, 1:], newest.unsqueeze(1)], dim=1)
+        reset = reset.view(-1).bool()
+        buf[reset] = newest[reset].unsqueeze(1).expand(-1, self.ht + 1, -1)
+        self.buffer = buf
+        return buf.reshape(len(buf), -1).clone()
+
+
+class StudentVecEnv(RslVecEnv):
+    """RslVecEnv plus the teacher's view (``teacher_policy``) and, with ``label``, the teacher's deterministic action
+    on it (``teacher_action``); extras carry a smoothed tracking error [lin vel, yaw rate, height] for DAgger."""
+
+    def __init__(self, env: LmoEnv, teacher: Teacher, device: str = "cpu", label: bool = True, error_ema_s: float = 0.5):
+        self.teacher = teacher
+        self.label = label
+        self.view = TeacherPolicyView(env.schema["policy"], teacher.schema["policy"], env.num_envs, device)
+        self.alpha = min(1.0, env.dt / max(float(error_ema_s), 1e-6))
+        self.error = np.zeros((env.num_envs, 3))
+        super().__init__(env, device)
+        self._obs = self._augment(self._obs, torch.ones(env.num_envs, dtype=torch.bool, device=self.device))
+
+    @torch.inference_mode()
+    def _augment(self, obs: TensorDict, reset: torch.Tensor) -> TensorDict:
+        groups = {k: v for k, v in obs.items()}
+        groups[TEACHER_POLICY] = self.view(obs["policy"], reset)
+        if self.label:
+            model = self.teacher.actor.model
+            if self.teacher.actor.is_recurrent:
+                model.reset(reset.view(-1).to(self.device))
+            tobs = TensorDict(
+                {"policy": groups[TEACHER_POLICY], "privileged": obs["privileged"]}, batch_size=[self.num_envs], device=self.device
+            )
+            groups[TEACHER_ACTION] = model(tobs).detach().clone()
+        return TensorDict(groups, batch_size=[self.num_envs], device=self.device)
+
+    def _tracking_error(self, dones: np.ndarray) -> np.ndarray:
+        s = self.env.state
+        err = np.stack(
+            [
+                np.linalg.norm(s.reference[:, :2] - s.base_lin_vel[:, :2], axis=1),
+                np.abs(s.reference[:, 2] - s.base_ang_vel[:, 2]),
+                np.abs(s.reference[:, 3] - s.base_pos[:, 2]),
+            ],
+            axis=1,
+        )
+        self.error = (1 - self.alpha) * self.error + self.alpha * err
+        self.error[dones] = 0.0
+        return self.error.copy()
+
+    def step(self, actions: torch.Tensor):
+        obs, rewards, dones, extras = super().step(actions)
+        self._obs = self._augment(obs, dones)
+        extras["tracking_error"] = self._tensor(self._tracking_error(dones.cpu().numpy()))
+        return self._obs, rewards, dones, extras
+
+
+# ----------------------------------------------------------------------------------------------------------------
+def student_runner_cfg(cfg: dict, teacher: Teacher) -> dict:
+    """The rsl-rl runner config of ``student.algo``; ``train.runner`` in the saved config stays the description of
+    the student actor that load_actor, eval and export read."""
+    r, s = copy.deepcopy(cfg["train"]["runner"]), cfg["student"]
+    algo = s["algo"]
+    out = {k: r[k] for k in ("num_steps_per_env", "save_interval", "check_for_nan", "logger") if k in r}
+    actor_groups = list(r["obs_groups"]["actor"])
+    if algo == "rlbc":
+        alg = {**r["algorithm"], "class_name": ALGO_CLASSES[algo], "bc": copy.deepcopy(s["bc"])}
+        groups = {"actor": actor_groups, "critic": list(r["obs_groups"]["critic"])}
+        out.update(obs_groups=groups, actor=r["actor"], critic=r["critic"], algorithm=alg)
+    elif algo == "dagger":
+        d = copy.deepcopy(s["dagger"])
+        d.pop("save_dataset", None)
+        d["failure"].pop("error_ema_s", None)
+        alg = {"class_name": ALGO_CLASSES[algo], "seed": int(cfg["train"]["seed"]), **d}
+        out.update(obs_groups={"actor": actor_groups}, actor=r["actor"], algorithm=alg)
+    else:
+        tgroups = [TEACHER_POLICY if g == "policy" else g for g in teacher.actor_groups]
+        alg = {"class_name": ALGO_CLASSES[algo], **copy.deepcopy(s["distill"])}
+        out.update(
+            obs_groups={"student": actor_groups, "teacher": tgroups},
+            student=r["actor"],
+            teacher=copy.deepcopy(teacher.cfg["train"]["runner"]["actor"]),
+            algorithm=alg,
+        )
+    return out
+
+
+class StudentRunner(LmoRunner):
+    """LmoRunner plus a per-iteration ``student.csv`` (BC weight, beta, losses, dataset), the schedules' iteration on
+    resume, and DAgger's dataset saved next to each checkpoint."""
+
+    def __init__(self, env, train_cfg: dict, log_dir: str, device: str, term_names: list[str], max_minutes, save_dataset: bool = False):
+        super().__init__(env, train_cfg, log_dir=log_dir, device=device, term_names=term_names, max_minutes=max_minutes)
+        self.student_csv = Path(log_dir) / "student.csv"
+        self.save_dataset = save_dataset
+        self.iteration_callbacks.insert(0, StudentRunner._student_log)  # before the wall-clock stop
+
+    def _student_log(self, it: int, loss_dict: dict, stats_dict: dict) -> None:
+        row = {"iteration": it}
+        row.update({f"loss_{k}": v for k, v in loss_dict.items()})
+        row.update({k.split("/", 1)[1]: v for k, v in stats_dict.items() if k.startswith("Student/")})
+        row["learning_rate"] = stats_dict.get("Optimizer/learning_rate", float("nan"))
+        new = not self.student_csv.exists()
+        with open(self.student_csv, "a", newline="") as f:
+            w = csv.writer(f)
+            if new:
+                w.writerow(list(row))
+            w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in row.values()])
+        print(f"student it {it:5d} | " + " ".join(f"{k} {v:.4g}" for k, v in row.items() if k != "iteration"), flush=True)
+
+    def save(self, path: str, infos: dict | None = None) -> None:
+        super().save(path, infos)
+        if self.save_dataset and isinstance(self.alg, DAgger):
+            self.alg.save_dataset(Path(path).parent / "dagger_dataset.pt")
+
+    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None) -> dict:
+        infos = super().load(path, load_cfg, strict, map_location)
+        if hasattr(self.alg, "iteration") and self.current_learning_iteration is not None:
+            self.alg.iteration = self.current_learning_iteration + 1
+        ds = Path(path).parent / "dagger_dataset.pt"
+        if isinstance(self.alg, DAgger) and ds.is_file():
+            self.alg.load_dataset(ds)
+            print(f"DAgger dataset restored: {self.alg.dataset.num_samples} samples", flush=True)
+        return infos
+
+
+def init_critic_from_teacher(runner: StudentRunner, cfg: dict, teacher: Teacher) -> str:
+    """Start the student's critic from the teacher's when it observes the same inputs with the same model."""
+    critic = getattr(runner.alg, "critic", None)
+    if critic is None:
+        return "no critic"
+    tr, sr = teacher.cfg["train"]["runner"], cfg["train"]["runner"]
+    mapped = [TEACHER_POLICY if g == "policy" else g for g in tr["obs_groups"]["critic"]]
+    if mapped != list(sr["obs_groups"]["critic"]):
+        return f"critic starts fresh: it observes {sr['obs_groups']['critic']}, the teacher's critic {tr['obs_groups']['critic']}"
+    if tr["critic"] != sr["critic"]:
+        return "critic starts fresh: its model config differs from the teacher's critic"
+    try:
+        critic.load_state_dict(teacher.checkpoint_data["critic_state_dict"], strict=True)
+    except (KeyError, RuntimeError) as e:
+        return f"critic starts fresh: the teacher's critic does not fit ({type(e).__name__}: {str(e).splitlines()[0]})"
+    return f"critic initialised from teacher {teacher.ref['expid']} {teacher.ref['checkpoint']}"
+
+
+def build_student_runner(cfg: dict, expid: str, device: str, teacher: Teacher) -> tuple[StudentRunner, LmoEnv]:
+    t = cfg["train"]
+    validate_student_cfg(cfg)
+    schema = build_schema(cfg, Robot.load(cfg["env"]["mjcf"]))
+    check_teacher_compatible(cfg, schema, teacher)  # before anything is built or written
+    set_torch_threads(int(t["torch_threads"]))
+    torch.manual_seed(int(t["seed"]))
+    env = LmoEnv(cfg)
+    env.check_schema()
+    print(env.schema.format(), flush=True)
+    d = run_dir(expid)
+    save_run_files(d, cfg, env.schema)
+    write_text(d / "teacher.json", json.dumps(teacher.ref, indent=1))
+    algo = cfg["student"]["algo"]
+    vec = StudentVecEnv(env, teacher, device, label=algo != "distill", error_ema_s=cfg["student"]["dagger"]["failure"]["error_ema_s"])
+    term_names = [name for name, *_ in env.reward_terms]
+    save_ds = bool(cfg["student"]["dagger"].get("save_dataset", True))
+    runner = StudentRunner(vec, student_runner_cfg(cfg, teacher), str(d), device, term_names, t["max_minutes"], save_dataset=save_ds)
+    if algo == "distill":
+        runner.alg.load_teacher(teacher.checkpoint_data["actor_state_dict"])
+    return runner, env
+
+
+def guarded(fn):
+    """A periodic callback that may run the live actor on other envs: park and restore its recurrent state."""
+
+    def run(runner, it: int) -> None:
+        actor = runner.alg.get_policy()
+        hidden = actor.get_hidden_state()
+        actor.reset()
+        try:
+            fn(runner, it)
+        finally:
+            actor.reset(hidden_state=hidden)
+
+    return run
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m twist_lmo.student", description=__doc__.splitlines()[0])
+    p.add_argument("expid")
+    p.add_argument("teacher_expid")
+    p.add_argument("device", nargs="?", default="cpu")
+    p.add_argument("overrides", nargs="*", help="key.sub=value config overrides (cfg/student.yaml)")
+    p.add_argument("--fresh", action="store_true", help="delete an existing run of this expid and start over")
+    args = p.parse_args(argv)
+    if "=" in args.device:
+        args.overrides.insert(0, args.device)
+        args.device = "cpu"
+    try:
+        device = check_device(args.device)
+        cfg, ref, resuming = resolve_student_config(args.expid, args.teacher_expid, args.overrides, args.fresh)
+        teacher = load_teacher(ref, device)
+        runner, env = build_student_runner(cfg, args.expid, device, teacher)
+        d = run_dir(args.expid)
+        s = cfg["student"]
+        if resuming:
+            ckpt = checkpoint_path(d)
+            runner.load(str(ckpt), map_location=device)
+            print(f"resuming {args.expid} from {ckpt.name} (iteration {runner.current_learning_iteration})", flush=True)
+        elif s["algo"] == "rlbc" and s["init_critic_from_teacher"]:
+            print(init_critic_from_teacher(runner, cfg, teacher), flush=True)
+        every = int(cfg["train"]["eval_interval"])
+        if every > 0:
+            from twist_lmo.eval import periodic_evaluation  # noqa: PLC0415 (eval imports train)
+
+            runner.periodic.append((every, guarded(periodic_evaluation(cfg, args.expid, device))))
+        t = cfg["train"]
+        done = runner.current_learning_iteration + 1 if runner.current_learning_iteration is not None else 0
+        remaining = max(int(t["max_iterations"]) - done, 0)
+        sched = {"rlbc": "bc_schedule", "dagger": "beta_schedule"}.get(s["algo"])
+        sched = getattr(runner.alg, sched).describe() if sched else "-"
+        print(
+            f"student {args.expid} ({s['algo']}, {s['policy']}, history {cfg['env']['short_history_length']}) from teacher "
+            f"{ref['expid']} {ref['checkpoint']} on {device}: {env.num_envs} envs, up to {remaining} iterations, "
+            f"{t['max_minutes']} min; {'BC weight' if s['algo'] == 'rlbc' else 'beta'}: {sched}",
+            flush=True,
+        )
+        why = runner.learn_until_done(remaining, init_at_random_ep_len=not resuming)
+        print(f"stopped: {why}; checkpoints in {d}", flush=True)
+    except (ConfigError, RunError, SchemaMismatch) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
