@@ -292,7 +292,8 @@ class LmoEnv:
         self.action_history[:, 0] = a
         applied = self.action_history[np.arange(n), self.events.context["action_delay"]]
         ctrl = self._ctrl
-        ctrl[:, r.actuator_ids[r.leg_idx]] = r.default_joint_pos[r.leg_idx] + self.action_scale * applied
+        leg = r.default_joint_pos[r.leg_idx] + self.action_scale * applied
+        ctrl[:, r.actuator_ids[r.leg_idx]] = np.clip(leg, r.joint_range[r.leg_idx, 0], r.joint_range[r.leg_idx, 1])
         ctrl[:, r.actuator_ids[r.upper_idx]] = self.upper_body.step(self.dt)
         self._apply_pushes()
         self.batch.step(nstep=self.decimation, stage=mujoco.mjtStage.mjSTAGE_VEL)

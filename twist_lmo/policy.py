@@ -58,6 +58,7 @@ class TrainedActor:
         )
         return self.model(td).cpu().numpy().astype(np.float64)
 
+    @torch.inference_mode()  # the hidden state was made under inference mode by act()
     def reset(self, dones: np.ndarray) -> None:
         if self.is_recurrent and np.any(dones):
             self.model.reset(torch.as_tensor(dones, device=self.device))
