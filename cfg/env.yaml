@@ -13,6 +13,7 @@ env:
   soft_joint_limit: 0.95            # fraction of the joint range beyond which joint_pos_limits penalises
   init_joint_noise: 0.05            # rad, uniform, legs only
   observation_noise: true
+  disturbance_delay: 0.3            # share of training without pushes, arm motion or payloads; then they ramp to full
 
   commands:
     cruise_speed: [0.3, 0.3, 0.3]   # |target| per set flag: x m/s, y m/s, yaw rad/s
@@ -21,9 +22,9 @@ env:
     height_rate: 0.15               # m/s
     sampler:
       segment_s: [1.5, 5.0]
-      stand_p: 0.25
-      squat_p: 0.15
-      move_p: 0.6
+      stand_p: 0.15
+      squat_p: 0.1
+      move_p: 0.75
       single_axis_p: 0.7
       move_squat_p: 0.15
 
@@ -49,8 +50,8 @@ env:
       action_delay: {}
 
   rewards:                          # weight x term x dt, summed; one line per term
-    track_lin_vel_xy_exp: {weight: 1.5, sigma: 0.25}
-    track_ang_vel_z_exp: {weight: 1.0, sigma: 0.25}
+    track_lin_vel_xy_exp: {weight: 2.0, sigma: 0.25}
+    track_ang_vel_z_exp: {weight: 1.5, sigma: 0.25}
     track_height_exp: {weight: 1.0, sigma: 0.1}
     lin_vel_z_l2: {weight: -1.0}
     ang_vel_xy_l2: {weight: -0.05}
@@ -63,7 +64,7 @@ env:
     joint_deviation_l1:
       weight: -0.2
       joints: [left_hip_roll_joint, left_hip_yaw_joint, right_hip_roll_joint, right_hip_yaw_joint]
-    feet_air_time: {weight: 0.5, threshold: 0.3}
+    feet_air_time: {weight: 1.0, threshold: 0.3}
     feet_phase: {weight: 1.0, swing_height: 0.08, sigma: 0.05}
     feet_slip: {weight: -0.25}
     stand_still: {weight: -1.0}
@@ -80,7 +81,7 @@ env:
     cadence_s: [1.0, 3.0]
     clip_speed: [0.7, 1.5]          # time warp
     clip_noise: 0.05                # rad
-    amplitude: [0.2, 1.0]           # pose and clip amplitude: start .. end of training (curriculum)
+    amplitude: [0.0, 1.0]           # pose and clip amplitude: no disturbance .. full disturbance (curriculum)
     max_deviation:                  # rad, at amplitude 1
       waist_yaw_joint: 0.3
       waist_roll_joint: 0.15
@@ -97,8 +98,7 @@ env:
   push:
     enabled: true
     interval_s: [4.0, 8.0]
-    max_velocity: 0.5               # m/s added to the base, uniform per axis
-    curriculum_start: 0.3           # fraction of max_velocity at the start of training, 1.0 at the end
+    max_velocity: 0.5               # m/s added to the base, uniform per axis (at full disturbance)
 
   randomization:                    # applied per env at reset; each switchable
     friction: {enabled: true, range: [0.4, 1.25]}

@@ -35,7 +35,7 @@ train:
       gamma: 0.99
       lam: 0.95
       value_loss_coef: 1.0
-      entropy_coef: 0.005
+      entropy_coef: 0.01
       learning_rate: 1.0e-3
       max_grad_norm: 1.0
       schedule: adaptive

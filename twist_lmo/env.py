@@ -201,7 +201,11 @@ class LmoEnv:
         self.prev_joint_vel = np.zeros((n, j))
         self.push_timer = np.zeros(n)
         self.episode_sums = {name: np.zeros(n) for name, *_ in self.reward_terms}
+        self._disturbance_delay = float(self.cfg["env"]["disturbance_delay"])
+        if not 0.0 <= self._disturbance_delay < 1.0:
+            raise ConfigError(f"config key 'env.disturbance_delay' must be in [0, 1), got {self._disturbance_delay}")
         self.progress = 0.0
+        self.disturbance = 0.0
         self._frame_scale = pol.vector("scale")
         self._frame_clip = pol.vector("clip")
         self._frame_noise = pol.vector("noise")
@@ -211,9 +215,12 @@ class LmoEnv:
 
     # ------------------------------------------------------------------------------------------------------
     def set_progress(self, fraction: float) -> None:
-        """Training progress in [0, 1], for curricula (upper-body amplitude, push strength)."""
+        """Training progress in [0, 1] drives the disturbance curriculum: nothing disturbs the legs until
+        ``env.disturbance_delay`` of training has passed (the policy first learns to stand, step and walk), then
+        push strength, upper-body amplitude and payload masses ramp linearly to their full ranges at the end."""
         self.progress = float(fraction)
-        self.upper_body.set_progress(fraction)
+        self.disturbance = float(np.clip((self.progress - self._disturbance_delay) / (1.0 - self._disturbance_delay), 0.0, 1.0))
+        self.upper_body.set_progress(self.disturbance)
 
     def set_payload(self, ids: np.ndarray, payload: np.ndarray) -> None:
         """Set [left hand, right hand, torso] payload masses (kg) of these envs now."""
@@ -239,6 +246,7 @@ class LmoEnv:
         self.batch.reset(ids, keyframe=0, stage=mujoco.mjtStage.mjSTAGE_NONE)
         for name, fn, _, params in self.event_terms:
             fn(self.events, ids, rng, **params)
+        self.events.context["payload"][ids] *= self.disturbance
         self._apply_model_context(ids)
         q = r.default_joint_pos + rng.uniform(-self._init_noise, self._init_noise, (n, r.num_joints))
         q[:, r.upper_idx] = r.default_joint_pos[r.upper_idx]
@@ -333,8 +341,7 @@ class LmoEnv:
         self.push_timer -= self.dt
         due = np.flatnonzero(self.push_timer <= 0)
         if len(due):
-            start = float(self._push["curriculum_start"])
-            v = self._push["max_velocity"] * (start + (1.0 - start) * min(self.progress, 1.0))
+            v = self._push["max_velocity"] * self.disturbance
             qvel = self._qvel[due]
             qvel[:, :2] += self.rng.uniform(-v, v, (len(due), 2))
             self._qvel[due] = qvel

@@ -342,7 +342,7 @@ def record_rollout(actor: TrainedActor, steps: int, envs: int, seed: int = 7) ->
     cfg = copy.deepcopy(actor.cfg)
     cfg["env"]["num_envs"] = envs
     env = LmoEnv(cfg, num_envs=envs, seed=seed, threads=1)
-    env.set_progress(1.0)  # the curricula (upper-body amplitude, pushes) at their end-of-training level
+    env.set_progress(1.0)  # the disturbance curriculum (pushes, arm motion, payloads) at its end-of-training level
     pol, n = env.schema["policy"], env.num_envs
     priv_terms = env.schema["privileged"].terms
     rows = np.arange(n)
