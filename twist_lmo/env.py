@@ -327,6 +327,7 @@ class LmoEnv:
         done_ids = np.flatnonzero(dones)
         extras = {"time_outs": truncated & ~terminated, "log": self._episode_log(done_ids, terminated)}
         if len(done_ids):
+            extras["terminal_state"] = s  # the state the ended envs reached, before their reset
             self._reset_envs(done_ids)
             s = self._read_state(advance=False)
         else:

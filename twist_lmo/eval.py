@@ -67,10 +67,10 @@ def run_suites(policy, cfg: dict, suites: list[Suite], seeds: int = 3, threads: 
         obs, _, dones, extras = env.step(policy.act(obs))
         policy.reset(dones)
         fell = dones & ~extras["time_outs"]
-        s = env.state
+        s, terminal = env.state, extras.get("terminal_state")
         for i, p in enumerate(players):
             if not p.done:
-                p.observe(robot_sample(s, i, bool(fell[i])))
+                p.observe(robot_sample(terminal if dones[i] and terminal is not None else s, i, bool(fell[i])))
     report: dict = {"seeds": seeds, "wall_s": round(time.time() - t0, 2), "suites": {}}
     for suite in suites:
         rows = {}
