@@ -8,6 +8,5 @@ if [ $# -lt 1 ] || [ "$1" = "-h" ] || [ "$1" = "--help" ]; then
   echo "usage: bash to_jit.sh <expid> [checkpoint] [--steps N] [--envs N] [--out DIR]" >&2
   [ $# -lt 1 ] && exit 2 || exit 0
 fi
-PY=.venv/bin/python
-[ -x "$PY" ] || PY=python3
-exec "$PY" -m twist_lmo.export "$@"
+[ -x .venv/bin/python ] || bash scripts/bootstrap.sh
+exec .venv/bin/python -m twist_lmo.export "$@"

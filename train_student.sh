@@ -8,5 +8,5 @@ if [ "$#" -lt 2 ]; then
     echo "usage: bash train_student.sh <expid> <teacher_expid> [device] [key=value ...] [--fresh]" >&2
     exit 2
 fi
-if [ -x .venv/bin/python ]; then PY=.venv/bin/python; else PY=python3; fi
-exec "$PY" -m twist_lmo.student "$@"
+[ -x .venv/bin/python ] || bash scripts/bootstrap.sh
+exec .venv/bin/python -m twist_lmo.student "$@"
