@@ -23,10 +23,11 @@ env:
     sampler:
       segment_s: [1.5, 5.0]
       stand_p: 0.15
-      squat_p: 0.1
-      move_p: 0.75
+      squat_p: 0.15
+      move_p: 0.7
       single_axis_p: 0.7
-      move_squat_p: 0.15
+      move_squat_p: 0.25
+      speed_scale: [0.5, 2.0]       # goal speed = cruise x U(range) per axis and segment (evaluation: cruise)
 
   observations:
     policy:                         # deployable: what the robot itself measures and is told
@@ -52,7 +53,7 @@ env:
   rewards:                          # weight x term x dt, summed; one line per term
     track_lin_vel_xy_exp: {weight: 2.0, sigma: 0.25}
     track_ang_vel_z_exp: {weight: 1.5, sigma: 0.25}
-    track_height_exp: {weight: 1.0, sigma: 0.1}
+    track_height_exp: {weight: 1.0, sigma: 0.15}
     lin_vel_z_l2: {weight: -1.0}
     ang_vel_xy_l2: {weight: -0.05}
     flat_orientation_l2: {weight: -5.0}

@@ -21,7 +21,7 @@ train:
       hidden_dims: [256, 128, 128]
       activation: elu
       obs_normalization: true
-      distribution_cfg: {class_name: GaussianDistribution, init_std: 0.8}
+      distribution_cfg: {class_name: GaussianDistribution, init_std: 0.5}
     critic:
       class_name: MLPModel
       hidden_dims: [256, 128, 128]
@@ -35,7 +35,7 @@ train:
       gamma: 0.99
       lam: 0.95
       value_loss_coef: 1.0
-      entropy_coef: 0.01
+      entropy_coef: 0.003
       learning_rate: 1.0e-3
       max_grad_norm: 1.0
       schedule: adaptive

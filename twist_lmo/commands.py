@@ -75,10 +75,13 @@ class CommandSpec:
             raise ValueError(f"command height h* must lie in [{lo}, {hi}], got {u[..., 3].tolist()}")
 
 
-def shape_reference(ref: np.ndarray, u: np.ndarray, spec: CommandSpec) -> np.ndarray:
-    """One control step of reference shaping for a batch: ref (N,4) [vx, vy, wz, h], u (N,4) → new ref (N,4)."""
+def shape_reference(ref: np.ndarray, u: np.ndarray, spec: CommandSpec, speed_scale: np.ndarray | float = 1.0) -> np.ndarray:
+    """One control step of reference shaping for a batch: ref (N,4) [vx, vy, wz, h], u (N,4) → new ref (N,4).
+
+    ``speed_scale`` (N,3) multiplies the cruise speeds: training varies the goal speed (the policy observes the
+    reference, so it learns to track any speed); deployment and evaluation use the cruise speeds (1.0)."""
     target = np.empty_like(ref)
-    target[:, :3] = u[:, :3] * spec.cruise
+    target[:, :3] = u[:, :3] * spec.cruise * speed_scale
     target[:, 3] = u[:, 3]
     step = np.empty(4)
     step[:3] = spec.accel * spec.dt
@@ -123,7 +126,8 @@ class CommandSampler:
 
     A segment is one of stand (all flags 0 at stand height), squat (flags 0, random h*), or move (one axis with
     probability ``single_axis_p``, otherwise two, random signs, stand height or with ``move_squat_p`` a random
-    height). Every segment switch is a start or a stop for the reference shaper.
+    height), each with a random goal-speed scale per axis (``speed_scale``). Every segment switch is a start or a
+    stop for the reference shaper.
     """
 
     def __init__(self, cfg: dict, spec: CommandSpec, num_envs: int, rng: np.random.Generator):
@@ -139,8 +143,10 @@ class CommandSampler:
         self.kind_p = w / w.sum()
         self.single_axis_p = float(c["single_axis_p"])
         self.move_squat_p = float(c["move_squat_p"])
+        self.speed_range = require_range(cfg, "env.commands.sampler.speed_scale", 0.0)
         self.u = np.zeros((num_envs, 4))
         self.u[:, 3] = spec.stand_height
+        self.speed_scale = np.ones((num_envs, 3))
         self.time_left = np.zeros(num_envs)
 
     def reset(self, ids: np.ndarray) -> None:
@@ -152,6 +158,7 @@ class CommandSampler:
         """Hold these envs at command u (evaluation, sim2sim): they are no longer resampled."""
         self.spec.validate(u)
         self.u[ids] = u
+        self.speed_scale[ids] = 1.0
         self.time_left[ids] = np.inf
 
     def step(self, dt: float) -> None:
@@ -185,4 +192,5 @@ class CommandSampler:
             heights[low] = rng.uniform(lo, hi, int(low.sum()))
             u[move, 3] = heights
         self.u[ids] = u
+        self.speed_scale[ids] = rng.uniform(*self.speed_range, (n, 3))
         self.time_left[ids] = rng.uniform(*self.segment_s, n)

@@ -323,7 +323,7 @@ class LmoEnv:
 
         # Commands for the next step, then resets.
         self.commands.step(self.dt)
-        self.reference = shape_reference(self.reference, self.commands.u, self.command_spec)
+        self.reference = shape_reference(self.reference, self.commands.u, self.command_spec, self.commands.speed_scale)
         done_ids = np.flatnonzero(dones)
         extras = {"time_outs": truncated & ~terminated, "log": self._episode_log(done_ids, terminated)}
         if len(done_ids):
