@@ -47,7 +47,7 @@ from twist_lmo.runs import (
 )
 from twist_lmo.schema import ObsGroup, ObsSchema, SchemaMismatch
 from twist_lmo.student_algos import TEACHER_ACTION, DAgger
-from twist_lmo.train import check_device
+from twist_lmo.train import check_device, prepare_run
 from twist_lmo.vecenv import RslVecEnv
 
 ALGOS = ("rlbc", "dagger", "distill")
@@ -502,20 +502,10 @@ def main(argv: list[str] | None = None) -> int:
         runner, env = build_student_runner(cfg, args.expid, device, teacher)
         d = run_dir(args.expid)
         s = cfg["student"]
-        if resuming:
-            ckpt = checkpoint_path(d)
-            runner.load(str(ckpt), map_location=device)
-            print(f"resuming {args.expid} from {ckpt.name} (iteration {runner.current_learning_iteration})", flush=True)
-        elif s["algo"] == "rlbc" and s["init_critic_from_teacher"]:
+        remaining = prepare_run(runner, cfg, args.expid, device, resuming, wrap_eval=guarded)
+        if not resuming and s["algo"] == "rlbc" and s["init_critic_from_teacher"]:
             print(init_critic_from_teacher(runner, cfg, teacher), flush=True)
-        every = int(cfg["train"]["eval_interval"])
-        if every > 0:
-            from twist_lmo.eval import periodic_evaluation  # noqa: PLC0415 (eval imports train)
-
-            runner.periodic.append((every, guarded(periodic_evaluation(cfg, args.expid, device))))
         t = cfg["train"]
-        done = runner.current_learning_iteration + 1 if runner.current_learning_iteration is not None else 0
-        remaining = max(int(t["max_iterations"]) - done, 0)
         sched = {"rlbc": "bc_schedule", "dagger": "beta_schedule"}.get(s["algo"])
         sched = getattr(runner.alg, sched).describe() if sched else "-"
         print(

@@ -58,6 +58,23 @@ def build_runner(cfg: dict, expid: str, device: str) -> tuple[LmoRunner, LmoEnv]
     return runner, env
 
 
+def prepare_run(runner: LmoRunner, cfg: dict, expid: str, device: str, resuming: bool, wrap_eval=None) -> int:
+    """Resume from the latest checkpoint if asked, register the periodic suite evaluation (optionally wrapped),
+    and return the number of iterations left to train. Shared by the teacher and the student."""
+    if resuming:
+        ckpt = checkpoint_path(run_dir(expid))
+        runner.load(str(ckpt), map_location=device)
+        print(f"resuming {expid} from {ckpt.name} (iteration {runner.current_learning_iteration})", flush=True)
+    every = int(cfg["train"]["eval_interval"])
+    if every > 0:
+        from twist_lmo.eval import periodic_evaluation  # noqa: PLC0415 (eval imports this module)
+
+        evaluate = periodic_evaluation(cfg, expid, device)
+        runner.periodic.append((every, wrap_eval(evaluate) if wrap_eval else evaluate))
+    done = runner.current_learning_iteration + 1 if runner.current_learning_iteration is not None else 0
+    return max(int(cfg["train"]["max_iterations"]) - done, 0)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m twist_lmo.train", description=__doc__.splitlines()[0])
     p.add_argument("expid")
@@ -74,22 +91,10 @@ def main(argv: list[str] | None = None) -> int:
         device = check_device(args.device)
         cfg, resuming = resolve_run_config(args.expid, args.config, args.overrides, args.fresh)
         runner, env = build_runner(cfg, args.expid, device)
-        d = run_dir(args.expid)
-        if resuming:
-            ckpt = checkpoint_path(d)
-            runner.load(str(ckpt), map_location=device)
-            print(f"resuming {args.expid} from {ckpt.name} (iteration {runner.current_learning_iteration})", flush=True)
-        every = int(cfg["train"]["eval_interval"])
-        if every > 0:
-            from twist_lmo.eval import periodic_evaluation  # noqa: PLC0415 (eval imports this module)
-
-            runner.periodic.append((every, periodic_evaluation(cfg, args.expid, device)))
-        t = cfg["train"]
-        done = runner.current_learning_iteration + 1 if runner.current_learning_iteration is not None else 0
-        remaining = max(int(t["max_iterations"]) - done, 0)
-        print(f"training {args.expid} on {device}: {env.num_envs} envs, up to {remaining} iterations, {t['max_minutes']} min", flush=True)
+        remaining = prepare_run(runner, cfg, args.expid, device, resuming)
+        print(f"training {args.expid} on {device}: {env.num_envs} envs, up to {remaining} iterations, {cfg['train']['max_minutes']} min", flush=True)
         why = runner.learn_until_done(remaining, init_at_random_ep_len=not resuming)
-        print(f"stopped: {why}; checkpoints in {d}", flush=True)
+        print(f"stopped: {why}; checkpoints in {run_dir(args.expid)}", flush=True)
     except (ConfigError, RunError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
