@@ -75,8 +75,8 @@ def test_sigkill_mid_run_loses_at_most_one_save_interval():
     last = max(saved)
     for p in saved.values():  # every checkpoint on disk is complete (atomic writes)
         load_checkpoint(p)
-    assert not list(d.glob(".model_*.tmp"))
     assert train.main(["tiny_kill", "cpu", f"train.max_iterations={last + 3}"]) == 0
+    assert not list(d.glob(".model_*.tmp"))  # a save cut short by the kill leaves only a temp file, removed on resume
     assert max(checkpoints(d)) == last + 2  # resumed at last + 1, no iteration lost beyond the save interval
     iters = [int(r["iteration"]) for r in progress_rows(d)]
     assert iters[-2:] == [last + 1, last + 2]

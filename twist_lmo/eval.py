@@ -35,6 +35,7 @@ def evaluation_config(cfg: dict, num_envs: int, episode_s: float) -> dict:
     e["num_envs"] = num_envs
     e["episode_length_s"] = float(episode_s)
     e["push"]["enabled"] = False
+    e["commands"]["sampler"]["speed_scale"] = [1.0, 1.0]  # cruise speeds, as deployed
     for term in e["randomization"].values():
         term["enabled"] = False
     e["upper_body"]["clip_p"] = 0.0

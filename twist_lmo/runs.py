@@ -102,7 +102,10 @@ def write_text(path: Path, text: str) -> None:
 
 
 def save_run_files(d: Path, cfg: dict, schema: ObsSchema) -> None:
+    """Write the resolved config and schema at (re)start; temp files of a save that was killed are removed."""
     d.mkdir(parents=True, exist_ok=True)
+    for stale in d.glob(".model_*.tmp"):
+        stale.unlink()
     write_text(d / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
     write_text(d / "schema.json", json.dumps(schema.to_dict(), indent=1))
 
