@@ -16,7 +16,6 @@ set, control rate, policy/privileged terms) is refused before anything is writte
 
 from __future__ import annotations
 
-import argparse
 import copy
 import csv
 import json
@@ -47,7 +46,7 @@ from twist_lmo.runs import (
 )
 from twist_lmo.schema import ObsGroup, ObsSchema, SchemaMismatch
 from twist_lmo.student_algos import TEACHER_ACTION, DAgger
-from twist_lmo.train import check_device, prepare_run
+from twist_lmo.train import check_device, parse_stage_args, prepare_run
 from twist_lmo.vecenv import RslVecEnv
 
 ALGOS = ("rlbc", "dagger", "distill")
@@ -485,16 +484,7 @@ def guarded(fn):
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m twist_lmo.student", description=__doc__.splitlines()[0])
-    p.add_argument("expid")
-    p.add_argument("teacher_expid")
-    p.add_argument("device", nargs="?", default="cpu")
-    p.add_argument("overrides", nargs="*", help="key.sub=value config overrides (cfg/student.yaml)")
-    p.add_argument("--fresh", action="store_true", help="delete an existing run of this expid and start over")
-    args = p.parse_args(argv)
-    if "=" in args.device:
-        args.overrides.insert(0, args.device)
-        args.device = "cpu"
+    args = parse_stage_args("python -m twist_lmo.student", __doc__, argv, ("teacher_expid",))
     try:
         device = check_device(args.device)
         cfg, ref, resuming = resolve_student_config(args.expid, args.teacher_expid, args.overrides, args.fresh)

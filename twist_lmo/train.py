@@ -75,18 +75,27 @@ def prepare_run(runner: LmoRunner, cfg: dict, expid: str, device: str, resuming:
     return max(int(cfg["train"]["max_iterations"]) - done, 0)
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m twist_lmo.train", description=__doc__.splitlines()[0])
+def parse_stage_args(prog: str, doc: str, argv: list[str] | None, positionals: tuple[str, ...] = (), **extra):
+    """``<expid> [positionals] [device] [key=value ...] [--fresh]``, as the teacher and student stages take them."""
+    p = argparse.ArgumentParser(prog=prog, description=doc.splitlines()[0])
     p.add_argument("expid")
+    for name in positionals:
+        p.add_argument(name)
     p.add_argument("device", nargs="?", default="cpu")
     p.add_argument("overrides", nargs="*", help="key.sub=value config overrides")
     p.add_argument("--fresh", action="store_true", help="delete an existing run of this expid and start over")
-    p.add_argument("--config", default="teacher", help="config name in cfg/ (default: teacher)")
+    for flag, kwargs in extra.items():
+        p.add_argument(f"--{flag}", **kwargs)
     args = p.parse_args(argv)
-    # argparse puts a first override in 'device' when the device is omitted
-    if "=" in args.device:
+    if "=" in args.device:  # argparse puts a first override in 'device' when the device is omitted
         args.overrides.insert(0, args.device)
         args.device = "cpu"
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_stage_args("python -m twist_lmo.train", __doc__, argv,
+                            config={"default": "teacher", "help": "config name in cfg/ (default: teacher)"})
     try:
         device = check_device(args.device)
         cfg, resuming = resolve_run_config(args.expid, args.config, args.overrides, args.fresh)
