@@ -32,7 +32,7 @@ from twist_lmo.config import CFG_DIR, ConfigError, get, load_config, load_yaml, 
 from twist_lmo.env import LmoEnv, build_schema
 from twist_lmo.policy import TrainedActor, load_actor
 from twist_lmo.robot import Robot, resolve_path
-from twist_lmo.runner import LmoRunner, set_torch_threads
+from twist_lmo.runner import LmoRunner
 from twist_lmo.runs import (
     RunError,
     checkpoint_path,
@@ -41,12 +41,11 @@ from twist_lmo.runs import (
     load_checkpoint,
     load_run_config,
     run_dir,
-    save_run_files,
     write_text,
 )
 from twist_lmo.schema import ObsGroup, ObsSchema, SchemaMismatch
 from twist_lmo.student_algos import TEACHER_ACTION, DAgger
-from twist_lmo.train import check_device, parse_stage_args, prepare_run
+from twist_lmo.train import check_device, make_run_env, parse_stage_args, prepare_run
 from twist_lmo.vecenv import RslVecEnv
 
 ALGOS = ("rlbc", "dagger", "distill")
@@ -450,13 +449,7 @@ def build_student_runner(cfg: dict, expid: str, device: str, teacher: Teacher) -
     validate_student_cfg(cfg)
     schema = build_schema(cfg, Robot.load(cfg["env"]["mjcf"]))
     check_teacher_compatible(cfg, schema, teacher)  # before anything is built or written
-    set_torch_threads(int(t["torch_threads"]))
-    torch.manual_seed(int(t["seed"]))
-    env = LmoEnv(cfg)
-    env.check_schema()
-    print(env.schema.format(), flush=True)
-    d = run_dir(expid)
-    save_run_files(d, cfg, env.schema)
+    env, d = make_run_env(cfg, expid)
     write_text(d / "teacher.json", json.dumps(teacher.ref, indent=1))
     algo = cfg["student"]["algo"]
     vec = StudentVecEnv(env, teacher, device, label=algo != "distill", error_ema_s=cfg["student"]["dagger"]["failure"]["error_ema_s"])

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import shutil
+from pathlib import Path
 import sys
 
 import torch
@@ -42,7 +43,8 @@ def resolve_run_config(expid: str, cfg_name: str, overrides: list[str], fresh: b
     return load_config(cfg_name, overrides), False
 
 
-def build_runner(cfg: dict, expid: str, device: str) -> tuple[LmoRunner, LmoEnv]:
+def make_run_env(cfg: dict, expid: str) -> tuple[LmoEnv, Path]:
+    """Seed torch, build and check the env, print its schema and write the run folder's config and schema."""
     t = cfg["train"]
     set_torch_threads(int(t["torch_threads"]))
     torch.manual_seed(int(t["seed"]))
@@ -51,6 +53,12 @@ def build_runner(cfg: dict, expid: str, device: str) -> tuple[LmoRunner, LmoEnv]
     print(env.schema.format(), flush=True)
     d = run_dir(expid)
     save_run_files(d, cfg, env.schema)
+    return env, d
+
+
+def build_runner(cfg: dict, expid: str, device: str) -> tuple[LmoRunner, LmoEnv]:
+    t = cfg["train"]
+    env, d = make_run_env(cfg, expid)
     vec = RslVecEnv(env, device=device)
     runner_cfg = dict(t["runner"])
     term_names = [name for name, *_ in env.reward_terms]
