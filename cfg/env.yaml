@@ -9,11 +9,18 @@ env:
   action_scale: 0.25                # leg target = default pose + action_scale * action (rad)
   action_clip: 10.0
   gait_period_s: 0.8                # gait clock period (left swings in the first half)
+  gait_prior:                       # clock-driven swing added to the leg targets while moving (twist_lmo/gait.py)
+    amplitude: 0.35                 # rad of hip pitch at mid-swing (knee 2x, ankle -1x): about 7 cm of foot lift
+    ramp_s: 0.2                     # the swing fades in and out over this when moving starts or stops
   short_history_length: 0           # past policy frames kept by the env (0 = current frame only)
   soft_joint_limit: 0.95            # fraction of the joint range beyond which joint_pos_limits penalises
   init_joint_noise: 0.05            # rad, uniform, legs only
   observation_noise: true
-  disturbance_delay: 0.3            # share of training without pushes, arm motion or payloads; then they ramp to full
+  curriculum:                       # disturbance level (pushes, arm motion, payloads) in [0, 1], moved each iteration
+    start: 0.0                      #   on the realised share of the commanded speed and yaw rate (twist_lmo/curriculum.py)
+    promote: 0.6                    # tracking score at or above: level + step
+    demote: 0.4                     # below: level - step
+    step: 0.02
 
   commands:
     cruise_speed: [0.3, 0.3, 0.3]   # |target| per set flag: x m/s, y m/s, yaw rad/s
@@ -51,8 +58,8 @@ env:
       action_delay: {}
 
   rewards:                          # weight x term x dt, summed; one line per term
-    track_lin_vel_xy_exp: {weight: 2.0, sigma: 0.25}
-    track_ang_vel_z_exp: {weight: 1.5, sigma: 0.25}
+    track_lin_vel_xy_exp: {weight: 2.0, sigma: 0.5}
+    track_ang_vel_z_exp: {weight: 1.5, sigma: 0.5}
     track_height_exp: {weight: 1.0, sigma: 0.15}
     lin_vel_z_l2: {weight: -1.0}
     ang_vel_xy_l2: {weight: -0.05}
@@ -66,7 +73,7 @@ env:
       weight: -0.2
       joints: [left_hip_roll_joint, left_hip_yaw_joint, right_hip_roll_joint, right_hip_yaw_joint]
     feet_air_time: {weight: 1.0, threshold: 0.3}
-    feet_phase: {weight: 1.0, swing_height: 0.08, sigma: 0.05}
+    feet_phase: {weight: 1.0, swing_height: 0.07, sigma: 0.05}
     feet_slip: {weight: -0.25}
     stand_still: {weight: -1.0}
     feet_lateral_distance: {weight: -10.0, min_distance: 0.16}
@@ -82,7 +89,7 @@ env:
     cadence_s: [1.0, 3.0]
     clip_speed: [0.7, 1.5]          # time warp
     clip_noise: 0.05                # rad
-    amplitude: [0.0, 1.0]           # pose and clip amplitude: no disturbance .. full disturbance (curriculum)
+    amplitude: [0.0, 1.0]           # pose and clip amplitude at disturbance level 0 .. 1 (curriculum)
     max_deviation:                  # rad, at amplitude 1
       waist_yaw_joint: 0.3
       waist_roll_joint: 0.15
@@ -99,7 +106,7 @@ env:
   push:
     enabled: true
     interval_s: [4.0, 8.0]
-    max_velocity: 0.5               # m/s added to the base, uniform per axis (at full disturbance)
+    max_velocity: 0.5               # m/s added to the base, uniform per axis (at disturbance level 1)
 
   randomization:                    # applied per env at reset; each switchable
     friction: {enabled: true, range: [0.4, 1.25]}

@@ -184,7 +184,7 @@ def test_refuses_missing_and_extra_metadata(copy_of):
 def test_refuses_other_format_version_and_inconsistent_sizes(copy_of):
     d = copy_of()
     _edit_meta(d, lambda m: m.update(format_version=99))
-    with pytest.raises(DeployError, match="format_version 99 is not the supported 1"):
+    with pytest.raises(DeployError, match="format_version 99 is not the supported 2"):
         load_policy(d)
     d = copy_of("teacher_mlp")
     _edit_meta(d, lambda m: m["observation"].update(frame_size=75))
@@ -262,9 +262,11 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
     actor = load_actor(run_dir(f"exp_{kind}"))
     env = _quiet_env(actor.cfg, 2)
     env.reset()
+    env.commands.set_external(np.array([1]), np.array([[1.0, 0.0, 0.0, env.command_spec.stand_height]]))  # walking: prior on
     priv_terms = env.schema["privileged"].terms
     from twist_lmo.mdp import observations as obs_terms
 
+    leg_ctrl = env.robot.actuator_ids[env.robot.leg_idx]
     resets = 0
     for k in range(150):
         s = env.state
@@ -273,12 +275,15 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
         assert np.abs(ctl.frame - env.raw_frame(s)).max() < 1e-12
         assert targets.shape == (2, 12)
         _, _, dones, _ = env.step(ctl.last_action)
+        kept = ~dones  # a reset sets ctrl back to the default pose
+        np.testing.assert_allclose(env.batch.bind("ctrl")[kept][:, leg_ctrl], targets[kept], atol=1e-6)  # control.target, prior included
         if k == 60:  # a reset of robot 0 mid-episode, as after a fall
             env.reset(np.array([0]))
             dones = dones | np.array([True, False])
         ctl.reset(dones)
         resets += int(dones.sum())
     assert resets >= 1
+    assert ctl.envelope[1] == 1.0 and np.ptp(ctl.gait_prior.leg_offsets(np.linspace(0, 1, 5), np.ones(5))) > 0.3
     # single-robot form: 1-D inputs give 1-D targets
     one = LmoController.load(d)
     s = env.state

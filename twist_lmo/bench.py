@@ -77,7 +77,7 @@ def bench_env(num_envs: int, threads: int, seconds: float = 6.0) -> dict:
     threads = threads or os.cpu_count() or 1
     raw = raw_physics_rate(cfg, num_envs, threads, seconds)
     env = LmoEnv(cfg, num_envs=num_envs, threads=threads)
-    env.set_progress(1.0)  # the disturbance curriculum at full strength: pushes, arm motion, payloads all active
+    env.set_disturbance(1.0)  # the disturbance curriculum at full strength: pushes, arm motion, payloads all active
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1.0, 1.0, (num_envs, env.num_actions))
     env_rate = num_envs * _timed(lambda: env.step(actions), seconds)

@@ -33,8 +33,9 @@ from typing import Sequence
 import numpy as np
 
 from twist_lmo.commands import CommandSpec, shape_reference
+from twist_lmo.gait import GaitPrior, is_moving
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: control.gait_prior
 BACKENDS = {"onnx": "policy.onnx", "torchscript": "policy.pt"}
 BACKEND_ALIASES = {"jit": "torchscript", "pt": "torchscript", "ort": "onnx"}
 
@@ -45,7 +46,7 @@ METADATA_KEYS: dict[str, tuple[str, ...]] = {
         "name", "mjcf", "mjcf_sha256", "joint_names", "action_joint_names", "default_joint_pos",
         "kp", "kd", "effort_limit", "joint_range", "stand_height",
     ),
-    "control": ("dt", "physics_dt", "decimation", "action_scale", "action_clip", "gait_period_s", "target"),
+    "control": ("dt", "physics_dt", "decimation", "action_scale", "action_clip", "gait_period_s", "gait_prior", "target"),
     "observation": ("groups", "frame_size", "history_length", "terms", "privileged_size", "privileged_terms"),
     "state": ("size", "layout", "initial"),
     "model": (
@@ -392,9 +393,10 @@ class LmoController:
     - ``privileged`` (P,): teachers only.
 
     Returns the leg joint position targets (``action_joint_names`` order; ``action_index`` maps them into the
-    robot's joint list). The reference shaping (commands.shape_reference), the gait clock and the last action are
-    kept here, as in training: on the first tick after ``reset`` the reference is at rest at the stand height and the
-    gait phase is 0; each later tick advances the phase by dt / gait period and shapes the reference toward u.
+    robot's joint list). The reference shaping (commands.shape_reference), the gait clock, the gait prior's envelope
+    (gait.py) and the last action are kept here, as in training: on the first tick after ``reset`` the reference is at
+    rest at the stand height, the gait phase and envelope are 0; each later tick advances the phase by dt / gait
+    period and shapes the reference toward u. Targets are control.target: the graph's action plus the gait prior.
     Inputs may also be batched: (B, ...) with ``batch=B``.
     """
 
@@ -407,9 +409,14 @@ class LmoController:
         if abs(self.spec.dt - self.dt) > 1e-9:
             raise DeployError(f"policy.json: command dt {self.spec.dt} differs from the control dt {self.dt}")
         self.gait_period = float(ctl["gait_period_s"])
+        self.gait_prior = GaitPrior.from_dict(ctl["gait_prior"])
         self.joint_names = list(robot["joint_names"])
         self.action_joint_names = list(robot["action_joint_names"])
         self.default_joint_pos = np.asarray(robot["default_joint_pos"], float)
+        leg = [self.joint_names.index(n) for n in self.action_joint_names]
+        self.default_leg = self.default_joint_pos[leg]
+        self.leg_range = np.asarray(robot["joint_range"], float)[leg]
+        self.action_scale, self.action_clip = float(ctl["action_scale"]), float(ctl["action_clip"])
         names = self.joint_names if robot_joint_names is None else list(robot_joint_names)
         self.obs_index = joint_index(self.joint_names, names, "policy's observation")
         self.action_index = joint_index(self.action_joint_names, names, "policy's action")
@@ -431,6 +438,7 @@ class LmoController:
         self.state = step.initial_state(self.batch)
         self.reference = np.zeros((self.batch, 4))
         self.phase = np.zeros(self.batch)
+        self.envelope = np.zeros(self.batch)
         self.last_action = np.zeros((self.batch, len(self.action_joint_names)))
         self.first = np.ones(self.batch, bool)
         self.frame = np.zeros((self.batch, step.frame_size))
@@ -452,10 +460,12 @@ class LmoController:
         return np.asarray(self.policy.meta["robot"]["kd"])[[self.joint_names.index(n) for n in self.action_joint_names]]
 
     def reset(self, mask: np.ndarray | None = None) -> None:
-        """Start over (all robots, or those where ``mask`` is true): rest reference, phase 0, no last action, zero state."""
+        """Start over (all robots, or those where ``mask`` is true): rest reference, phase and envelope 0, no last
+        action, zero state."""
         m = np.ones(self.batch, bool) if mask is None else np.asarray(mask, bool).reshape(self.batch)
         self.reference[m] = [0.0, 0.0, 0.0, self.spec.stand_height]
         self.phase[m] = 0.0
+        self.envelope[m] = 0.0
         self.last_action[m] = 0.0
         self.first[m] = True
         self.state[m] = 0.0
@@ -493,9 +503,19 @@ class LmoController:
         }
         self.frame = np.concatenate([parts[name] for name, _ in self.terms], axis=1)
         priv = None if privileged is None else self._rows(privileged, self.policy.privileged_size, "privileged")
+        self.envelope = self.gait_prior.envelope(self.envelope, is_moving(u, self.reference), self.dt)
         targets, action, self.state = self.policy(self.frame, self.state, priv)
         self.last_action = action.astype(np.float64)
+        if self.gait_prior.amplitude > 0:
+            targets = control_targets(action, self.gait_prior.leg_offsets(self.phase, self.envelope), self.default_leg,
+                                      self.action_scale, self.action_clip, self.leg_range)
         return targets[0] if single else targets
+
+
+def control_targets(action, prior_offsets, default_leg, action_scale: float, action_clip: float, leg_range) -> np.ndarray:
+    """control.target: clip(default + gait prior + action_scale * clip(action), joint range), as the env applies it."""
+    a = np.clip(np.asarray(action, np.float64), -action_clip, action_clip)
+    return np.clip(default_leg + prior_offsets + action_scale * a, leg_range[:, 0], leg_range[:, 1])
 
 
 def load_controller(

@@ -1,7 +1,8 @@
 """The LMO task: N G1-class humanoids stepped together by mujoco.batch, with vectorised MDP terms.
 
 One control step (50 Hz):
-  1. actions → delayed per env → leg PD targets = default + action_scale * action (upper body from the stream);
+  1. actions → delayed per env → leg PD targets = default + gait prior (gait.py) + action_scale * action (upper
+     body from the stream);
   2. ``decimation`` physics substeps for all envs at once (MuJoCo's own thread pool);
   3. state arrays read once into a ``State``; rewards (weights × terms × dt) and terminations from it;
   4. commands and reference shaping advance; envs that ended are reset (any subset, vectorised);
@@ -20,6 +21,9 @@ import numpy as np
 
 from twist_lmo.commands import CommandSampler, CommandSpec, shape_reference
 from twist_lmo.config import ConfigError, require_positive
+from twist_lmo.curriculum import DisturbanceCurriculum
+from twist_lmo.footsteps import count_steps
+from twist_lmo.gait import GaitPrior, is_moving
 from twist_lmo.mdp import events as event_terms
 from twist_lmo.mdp import observations as obs_terms
 from twist_lmo.mdp import rewards as reward_terms
@@ -150,6 +154,7 @@ class LmoEnv:
         self.action_scale = float(e["action_scale"])
         self.action_clip = float(e["action_clip"])
         self.gait_period = float(e["gait_period_s"])
+        self.gait_prior = GaitPrior.from_cfg(cfg)
         self.rng = np.random.default_rng(e["seed"] if seed is None else seed)
         threads = e["threads"] if threads is None else threads
         self.batch = mujoco.batch.Batch(model, self.num_envs, nthread=int(threads), persistent=True)
@@ -194,18 +199,17 @@ class LmoEnv:
         self.prev_prev_actions = np.zeros((n, a))
         self.reference = np.zeros((n, 4))
         self.gait_phase = np.zeros(n)
+        self.gait_envelope = np.zeros(n)
         self.episode_length_buf = np.zeros(n, np.int64)
         self.feet_air_time = np.zeros((n, 2))
         self.prev_contact = np.ones((n, 2), bool)
+        self.swing_peak = np.zeros((n, 2))
         self.prev_foot_pos = np.zeros((n, 2, 3))
         self.prev_joint_vel = np.zeros((n, j))
         self.push_timer = np.zeros(n)
         self.episode_sums = {name: np.zeros(n) for name, *_ in self.reward_terms}
-        self._disturbance_delay = float(self.cfg["env"]["disturbance_delay"])
-        if not 0.0 <= self._disturbance_delay < 1.0:
-            raise ConfigError(f"config key 'env.disturbance_delay' must be in [0, 1), got {self._disturbance_delay}")
-        self.progress = 0.0
-        self.disturbance = 0.0
+        self.curriculum = DisturbanceCurriculum(self.cfg)
+        self.set_disturbance(self.curriculum.level)
         self._frame_scale = pol.vector("scale")
         self._frame_clip = pol.vector("clip")
         self._frame_noise = pol.vector("noise")
@@ -214,13 +218,17 @@ class LmoEnv:
         self._priv_clip = self._priv.vector("clip")
 
     # ------------------------------------------------------------------------------------------------------
-    def set_progress(self, fraction: float) -> None:
-        """Training progress in [0, 1] drives the disturbance curriculum: nothing disturbs the legs until
-        ``env.disturbance_delay`` of training has passed (the policy first learns to stand, step and walk), then
-        push strength, upper-body amplitude and payload masses ramp linearly to their full ranges at the end."""
-        self.progress = float(fraction)
-        self.disturbance = float(np.clip((self.progress - self._disturbance_delay) / (1.0 - self._disturbance_delay), 0.0, 1.0))
-        self.upper_body.set_progress(self.disturbance)
+    def set_disturbance(self, level: float) -> None:
+        """Scale push strength, upper-body amplitude and payload masses (of envs reset from now on) to ``level``
+        of their configured ranges (0 = none, 1 = full)."""
+        self.disturbance = float(np.clip(level, 0.0, 1.0))
+        self.curriculum.level = self.disturbance
+        self.upper_body.set_level(self.disturbance)
+
+    def update_curriculum(self) -> float:
+        """One training iteration ended: move the disturbance level on the tracking just measured (curriculum.py)."""
+        self.set_disturbance(self.curriculum.update())
+        return self.disturbance
 
     def set_payload(self, ids: np.ndarray, payload: np.ndarray) -> None:
         """Set [left hand, right hand, torso] payload masses (kg) of these envs now."""
@@ -258,6 +266,7 @@ class LmoEnv:
         self.upper_body.reset(ids)
         self.reference[ids] = [0.0, 0.0, 0.0, self.command_spec.stand_height]
         self.gait_phase[ids] = 0.0
+        self.gait_envelope[ids] = 0.0
         self.episode_length_buf[ids] = 0
         self.actions[ids] = 0.0
         self.prev_actions[ids] = 0.0
@@ -265,6 +274,7 @@ class LmoEnv:
         self.action_history[ids] = 0.0
         self.feet_air_time[ids] = 0.0
         self.prev_contact[ids] = True
+        self.swing_peak[ids] = 0.0
         self.prev_foot_pos[ids] = self._site_xpos[ids][:, r.foot_site_ids]
         self.prev_joint_vel[ids] = 0.0
         self.push_timer[ids] = rng.uniform(*self._push["interval_s"], n)
@@ -300,7 +310,8 @@ class LmoEnv:
         self.action_history[:, 0] = a
         applied = self.action_history[np.arange(n), self.events.context["action_delay"]]
         ctrl = self._ctrl
-        leg = r.default_joint_pos[r.leg_idx] + self.action_scale * applied
+        self.gait_envelope = self.gait_prior.envelope(self.gait_envelope, is_moving(self.commands.u, self.reference), self.dt)
+        leg = r.default_joint_pos[r.leg_idx] + self.gait_prior.leg_offsets(self.gait_phase, self.gait_envelope) + self.action_scale * applied
         ctrl[:, r.actuator_ids[r.leg_idx]] = np.clip(leg, r.joint_range[r.leg_idx, 0], r.joint_range[r.leg_idx, 1])
         ctrl[:, r.actuator_ids[r.upper_idx]] = self.upper_body.step(self.dt)
         self._apply_pushes()
@@ -313,6 +324,7 @@ class LmoEnv:
         for _, fn, _, params in self.termination_terms:
             terminated |= fn(s, **params)
         s.terminated = terminated
+        self.curriculum.observe(s)
         rewards = np.zeros(n)
         for name, fn, weight, params in self.reward_terms:
             value = weight * fn(s, **params) * self.dt
@@ -375,6 +387,7 @@ class LmoEnv:
         contact = foot_force > CONTACT_FORCE_N
         if advance:
             first_contact = contact & ~self.prev_contact
+            touchdown, self.swing_peak = count_steps(contact, self.prev_contact, foot_pos[:, :, 2], self.swing_peak)
             self.feet_air_time += self.dt
             air_time = self.feet_air_time.copy()
             self.feet_air_time[contact] = 0.0
@@ -385,11 +398,12 @@ class LmoEnv:
             self.prev_joint_vel = joint_vel.copy()
         else:
             first_contact = np.zeros_like(contact)
+            touchdown = np.zeros_like(contact)
             air_time = self.feet_air_time.copy()
             foot_vel = np.zeros_like(foot_pos)
             joint_acc = np.zeros_like(joint_vel)
         ctx = self.events.context
-        moving = np.any(self.commands.u[:, :3] != 0, axis=1) | np.any(np.abs(self.reference[:, :3]) > 1e-6, axis=1)
+        moving = is_moving(self.commands.u, self.reference)
         return State(
             base_pos=qpos[:, 0:3].copy(),
             base_quat=quat.copy(),
@@ -409,6 +423,7 @@ class LmoEnv:
             foot_force=foot_force,
             foot_contact=contact,
             first_contact=first_contact,
+            touchdown=touchdown,
             feet_air_time=air_time,
             com=self._subtree_com[:, r.pelvis_body_id].copy(),
             torso_ang_vel=self._cvel[:, r.torso_body_id, 0:3].copy(),

@@ -101,7 +101,7 @@ def robot_sample(s, i: int, fell: bool) -> RobotSample:
         height=float(s.base_pos[i, 2]),
         com_xy=s.com[i, :2].copy(),
         torso_ang_vel=s.torso_ang_vel[i].copy(),
-        touchdowns=int(s.first_contact[i].sum()),
+        touchdowns=int(s.touchdown[i].sum()),
         fell=fell,
     )
 
@@ -181,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.seeds < 1:
             raise ConfigError("--seeds must be >= 1")
-        policy, out_root, label = _load_target(args.target, args.checkpoint)
+        policy, out_root, label = load_target(args.target, args.checkpoint)
         cfg = policy.cfg
         spec = command_spec(cfg)
         suites = [load_suite(s, spec) for s in (args.suite or DEFAULT_SUITES)]
@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if report["passed"] else 1
 
 
-def _load_target(target: str, checkpoint: int | None):
+def load_target(target: str, checkpoint: int | None):
     path = Path(target)
     if (path / "policy.json").is_file():
         from twist_lmo.deploy import ExportedPolicyAdapter  # noqa: PLC0415 (export stage is optional here)

@@ -9,7 +9,7 @@ deployable step, nothing left to the caller::
     obs      = [history..., x]  (+ clip(privileged * scale, ...) for teachers, in the actor's group order)
     z        = normalizer(obs)  -> GRU/LSTM (state.rnn, zeroed when not started) -> MLP -> mean action
     action   = clip(z, -action_clip, action_clip)
-    targets  = clip(default_leg_pos + action_scale * action, joint_range)
+    targets  = clip(default_leg_pos + action_scale * action, joint_range)   (deploy.LmoController adds the gait prior)
     next_state = [1, history[1:] + [x], rnn state]
 
 Parity: a rollout of ``--steps`` control steps (default 1000) of ``--envs`` envs in the run's training env
@@ -44,6 +44,7 @@ from torch import nn
 from twist_lmo import deploy
 from twist_lmo.config import ConfigError
 from twist_lmo.env import LmoEnv, command_spec
+from twist_lmo.gait import GaitPrior
 from twist_lmo.mdp import observations as obs_terms
 from twist_lmo.policy import TrainedActor, load_actor
 from twist_lmo.robot import Robot
@@ -287,7 +288,9 @@ def build_metadata(actor: TrainedActor, graph: DeployGraph, robot: Robot, files:
             "action_scale": float(e["action_scale"]),
             "action_clip": float(e["action_clip"]),
             "gait_period_s": float(e["gait_period_s"]),
-            "target": "clip(default_joint_pos[action_joint_names] + action_scale * clip(action, -action_clip, action_clip), joint_range)",
+            "gait_prior": GaitPrior.from_cfg(cfg).to_dict(),
+            "target": "clip(default_joint_pos[action_joint_names] + gait_prior offsets + action_scale * clip(action, -action_clip, action_clip), "
+            "joint_range); the model files' targets output is this without the gait prior offsets (deploy.LmoController adds them)",
         },
         "observation": {
             "groups": list(graph.groups),
@@ -342,7 +345,7 @@ def record_rollout(actor: TrainedActor, steps: int, envs: int, seed: int = 7) ->
     cfg = copy.deepcopy(actor.cfg)
     cfg["env"]["num_envs"] = envs
     env = LmoEnv(cfg, num_envs=envs, seed=seed, threads=1)
-    env.set_progress(1.0)  # the disturbance curriculum (pushes, arm motion, payloads) at its end-of-training level
+    env.set_disturbance(1.0)  # the disturbance curriculum (pushes, arm motion, payloads) at its end-of-training level
     pol, n = env.schema["policy"], env.num_envs
     priv_terms = env.schema["privileged"].terms
     rows = np.arange(n)
@@ -422,7 +425,7 @@ def parity(actor: TrainedActor, graph: DeployGraph, out_dir: Path, meta: dict, s
         "envs": envs,
         "resets": int(rec["dones"].sum()),
         "reference": "the checkpoint's actor (rsl-rl, eager) on the training env's observations; targets by control.target in float64",
-        "env": "training config at curriculum progress 1 "
+        "env": "training config at disturbance level 1 "
         "(randomization, observation noise, sensor lag, action delay, pushes, upper-body motion)",
         "compared": diffs,
         "joint_range_clip_active_fraction": float(np.mean(unclipped != ref_t)),

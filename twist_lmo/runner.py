@@ -3,7 +3,8 @@
 - checkpoints written atomically;
 - one console line per iteration and a CSV of per-iteration figures (the rsl-rl block goes to TensorBoard only);
 - a wall-clock limit (``train.max_minutes``), checked every iteration, that saves and stops cleanly;
-- a training-progress signal for curricula, and periodic callbacks (suite evaluation).
+- the disturbance curriculum moved once per iteration (and saved with each checkpoint), periodic callbacks
+  (suite evaluation).
 """
 
 from __future__ import annotations
@@ -30,11 +31,15 @@ class StopTraining(Exception):
 class CompactLogger(Logger):
     """rsl-rl's Logger with its console block replaced by one line and a CSV row per iteration."""
 
-    def configure(self, csv_path: Path, term_names: list[str], clock: Callable[[], tuple[float, float]]) -> None:
+    def configure(
+        self, csv_path: Path, term_names: list[str], clock: Callable[[], tuple[float, float]], curriculum: Callable[[], dict[str, float]]
+    ) -> None:
         self.csv_path = csv_path
         self.term_names = term_names
         self.clock = clock  # () -> (elapsed_s, limit_s)
+        self.curriculum = curriculum  # () -> tracking ratios and disturbance level of the iteration
         self.columns = ["iteration", "elapsed_s", "env_steps", "steps_per_s", "mean_return", "mean_episode_length", "fell"]
+        self.columns += list(curriculum())
         self.columns += [f"rew_{t}" for t in term_names]
         if not csv_path.exists():
             with open(csv_path, "w", newline="") as f:
@@ -61,14 +66,19 @@ class CompactLogger(Logger):
         elapsed, limit = self.clock()
         eta = max(limit - elapsed, 0.0)
         terms = {t: extras.get(f"Episode_Reward/{t}", float("nan")) for t in self.term_names}
-        main = sorted(terms.items(), key=lambda kv: -abs(kv[1]) if kv[1] == kv[1] else 0)[:4]
+        main = sorted(terms.items(), key=lambda kv: -abs(kv[1]) if kv[1] == kv[1] else 0)[:3]
+        cur = self.curriculum()
+        for k, v in cur.items():
+            self.writer.add_scalar(f"Curriculum/{k}", v, it)
         print(
             f"it {it:5d} | {fps:7.0f} steps/s | return {mean_ret:8.2f} | ep len {mean_len:6.1f} | fell {extras.get('Episode_Termination/fell', float('nan')):.2f} | "
+            + f"track lin {cur['tracking_lin']:+.2f} yaw {cur['tracking_yaw']:+.2f} dist {cur['disturbance']:.2f} | "
             + " ".join(f"{k} {v:+.3f}" for k, v in main)
             + f" | {elapsed / 60:5.1f} min, ETA {eta / 60:4.1f} min",
             flush=True,
         )
         row = [it, round(elapsed, 1), self.tot_timesteps, round(fps), mean_ret, mean_len, extras.get("Episode_Termination/fell", "")]
+        row += list(cur.values())
         row += [terms[t] for t in self.term_names]
         with open(self.csv_path, "a", newline="") as f:
             csv.writer(f).writerow(row)
@@ -81,10 +91,9 @@ class LmoRunner(OnPolicyRunner):
         self.elapsed_before = 0.0  # training seconds spent in earlier (resumed) sessions
         self.session_start = time.monotonic()
         self.logger.__class__ = CompactLogger  # the Logger built by OnPolicyRunner, with our console/CSV output
-        self.logger.configure(Path(log_dir) / "progress.csv", term_names, self.clock)
+        self.logger.configure(Path(log_dir) / "progress.csv", term_names, self.clock, env.env.curriculum.stats)
         self.iteration_callbacks.append(LmoRunner._after_iteration)
         self.periodic: list[tuple[int, Callable[["LmoRunner", int], None]]] = []
-        self.total_iterations = 1  # set by learn_until_done; the curriculum's clock when there is no time limit
 
     def clock(self) -> tuple[float, float]:
         elapsed = self.elapsed_before + time.monotonic() - self.session_start
@@ -93,19 +102,19 @@ class LmoRunner(OnPolicyRunner):
     def save(self, path: str, infos: dict | None = None) -> None:
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
-        saved["infos"] = {**(infos or {}), "elapsed_s": self.clock()[0]}
+        saved["infos"] = {**(infos or {}), "elapsed_s": self.clock()[0], "disturbance": self.env.env.disturbance}
         save_checkpoint(saved, Path(path))
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None) -> dict:
         infos = super().load(path, load_cfg, strict, map_location) or {}
         self.elapsed_before = float(infos.get("elapsed_s", 0.0))
+        self.env.env.set_disturbance(float(infos.get("disturbance", self.env.env.disturbance)))
         self.session_start = time.monotonic()
         return infos
 
     def _after_iteration(self, it: int, loss_dict: dict, stats_dict: dict) -> None:
-        elapsed, limit = self.clock()
-        progress = elapsed / limit if self.max_seconds else (it + 1) / max(self.total_iterations, 1)
-        self.env.env.set_progress(progress)
+        self.env.env.update_curriculum()
+        elapsed, _ = self.clock()
         for every, fn in self.periodic:
             if every > 0 and it > 0 and it % every == 0:
                 fn(self, it)
@@ -114,7 +123,6 @@ class LmoRunner(OnPolicyRunner):
             raise StopTraining(f"wall-clock limit of {self.max_seconds / 60:.1f} min reached at iteration {it}")
 
     def learn_until_done(self, num_iterations: int, init_at_random_ep_len: bool) -> str:
-        self.total_iterations = (self.current_learning_iteration or 0) + num_iterations
         try:
             self.learn(num_iterations, init_at_random_ep_len=init_at_random_ep_len)
         except StopTraining as stop:

@@ -2,7 +2,7 @@
 
 Each env is in one of three modes:
 - random: random poses around the default, blended with a smooth-step at a random cadence; the amplitude grows
-  with training progress (curriculum);
+  with the disturbance curriculum (curriculum.py);
 - clip: one of a few manipulation-like clips (reach, lift_and_hold, carry, push) replayed with a random time
   warp and additive noise, scaled by the same curriculum amplitude;
 - external: targets set from outside (evaluation scenarios, sim2sim's command server).
@@ -102,10 +102,10 @@ class UpperBodyStream:
         self.external = np.zeros((n, 11))
         self.targets = np.tile(self.default, (n, 1))
 
-    def set_progress(self, fraction: float) -> None:
-        """Curriculum: amplitude of random poses moves from its start to its end value over training."""
+    def set_level(self, level: float) -> None:
+        """Curriculum: pose and clip amplitude at ``level`` in [0, 1] between its configured start and end values."""
         lo, hi = self.amp_range
-        self.amplitude = lo + (hi - lo) * float(np.clip(fraction, 0.0, 1.0))
+        self.amplitude = lo + (hi - lo) * float(np.clip(level, 0.0, 1.0))
 
     def set_external(self, ids: np.ndarray, deviation: np.ndarray) -> None:
         """Drive these envs from outside: targets = default + deviation (clipped to the joint ranges)."""

@@ -26,7 +26,8 @@ class State:
     foot_vel: np.ndarray  # (N,2,3) world, finite difference
     foot_force: np.ndarray  # (N,2) normal contact force
     foot_contact: np.ndarray  # (N,2) bool
-    first_contact: np.ndarray  # (N,2) bool: touched down this step
+    first_contact: np.ndarray  # (N,2) bool: contact force rose above the threshold this step
+    touchdown: np.ndarray  # (N,2) bool: a step ended this step (first contact after a lift, footsteps.py)
     feet_air_time: np.ndarray  # (N,2) s airborne before this touchdown (or so far)
     com: np.ndarray  # (N,3) whole-body centre of mass, world
     torso_ang_vel: np.ndarray  # (N,3) torso angular velocity, world

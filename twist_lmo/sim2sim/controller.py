@@ -59,10 +59,6 @@ class Privileged:
         import mujoco  # noqa: PLC0415
 
         m = world.model
-        self.foot_sites = []
-        for s, b in zip(("left_foot", "right_foot"), world.foot_bodies):
-            i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s)
-            self.foot_sites.append(("site", i) if i >= 0 else ("body", b))
         geoms = [g for g in range(m.ngeom) if world.body_foot[m.geom_bodyid[g]] >= 0 and m.geom_contype[g]]
         self.friction = float(m.geom_friction[geoms[0], 0]) if geoms else 1.0
 
@@ -79,7 +75,7 @@ class Privileged:
             elif name == "foot_contact_forces":
                 v = w.foot_contact()[0]
             elif name == "foot_heights":
-                v = np.array([d.site_xpos[i, 2] if kind == "site" else d.xpos[i, 2] for kind, i in self.foot_sites])
+                v = w.foot_heights()
             elif name == "friction":
                 v = np.array([self.friction])
             elif name == "mass_and_com":

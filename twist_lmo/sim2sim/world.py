@@ -17,6 +17,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from twist_lmo.footsteps import count_steps
 from twist_lmo.sim2sim.metadata import ExportFacts
 
 HOLD_GAINS = (20.0, 1.0, 25.0)  # kp, kd, effort limit for extra joints without a position actuator
@@ -186,6 +187,8 @@ class World:
             if b < 0:
                 raise WorldError(f"{self.path.name}: cannot find the {s} foot (no {jn})")
             self.foot_bodies.append(b)
+        sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{s}_foot") for s in ("left", "right")]
+        self._foot_sites = sites if min(sites) >= 0 else None  # the training model's sole sites, else the ankle bodies
         # body -> foot index (0, 1) for the subtree below each ankle, -1 elsewhere; robot bodies vs the world
         self.body_foot = np.full(m.nbody, -1, np.int64)
         for k, fb in enumerate(self.foot_bodies):
@@ -207,6 +210,7 @@ class World:
         self._bind()
         self._f6 = np.zeros(6)
         self.prev_contact = np.array([True, True])
+        self.swing_peak = np.zeros(2)
         self.reset()
 
     def _bind(self) -> None:
@@ -228,6 +232,7 @@ class World:
         mujoco.mj_forward(m, d)
         self._contact_cache = None
         self.prev_contact = self.foot_contact()[1]
+        self.swing_peak = np.zeros(2)
         self.sim_t = 0.0
 
     def set_payload(self, kg: np.ndarray) -> None:
@@ -289,6 +294,13 @@ class World:
         _, _, rot = self.base()
         return (d.qvel[self.root_v + 3 : self.root_v + 6].copy(), -rot[2, :].copy(), d.qpos[self.qadr].copy(), d.qvel[self.dadr].copy())
 
+    def foot_heights(self) -> np.ndarray:
+        """Height of each sole (the model's foot sites; ankle bodies for a model without them), m."""
+        d = self.data
+        if self._foot_sites is not None:
+            return d.site_xpos[self._foot_sites, 2].copy()
+        return d.xpos[self.foot_bodies, 2].copy()
+
     def foot_contact(self) -> tuple[np.ndarray, np.ndarray]:
         """Normal contact force (N) on each foot from the ground, and whether it exceeds CONTACT_FORCE_N."""
         if self._contact_cache is None:
@@ -316,7 +328,8 @@ class World:
         lin_body = rot.T @ v_world
         grav = -rot[2, :]
         _, contact = self.foot_contact()
-        touchdowns = int(np.sum(contact & ~self.prev_contact))
+        touchdown, self.swing_peak = count_steps(contact, self.prev_contact, self.foot_heights(), self.swing_peak)
+        touchdowns = int(np.sum(touchdown))
         self.prev_contact = contact
         fell = bool(pos[2] < self.min_height or grav[2] > -np.cos(self.max_tilt))
         return {

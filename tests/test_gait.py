@@ -1,0 +1,60 @@
+"""The gait prior: which leg swings when, the envelope's bounded rate, and real foot lift in the real model."""
+
+import numpy as np
+
+from twist_lmo.config import ConfigError, load_config
+from twist_lmo.env import LmoEnv
+from twist_lmo.eval import evaluation_config
+from twist_lmo.gait import SWING_PATTERN, GaitPrior, is_moving
+
+import pytest
+
+
+def test_left_leg_swings_in_the_first_half_right_in_the_second():
+    g = GaitPrior(0.3, 0.2)
+    off = g.leg_offsets(np.array([0.25, 0.75, 0.0]), np.ones(3))
+    np.testing.assert_allclose(off[0, :6], 0.3 * SWING_PATTERN)  # mid-swing of the left leg
+    np.testing.assert_allclose(off[0, 6:], 0.0)
+    np.testing.assert_allclose(off[1, 6:], 0.3 * SWING_PATTERN)
+    np.testing.assert_allclose(off[1, :6], 0.0, atol=1e-12)
+    np.testing.assert_allclose(off[2], 0.0, atol=1e-12)  # touchdown instant: both legs at the default pose
+    np.testing.assert_allclose(g.leg_offsets(np.array([0.25]), np.zeros(1)), 0.0)  # envelope 0: no prior
+
+
+def test_envelope_rises_and_falls_at_a_bounded_rate():
+    g = GaitPrior(0.3, 0.2)
+    e, seen = np.zeros(1), []
+    for moving in [True] * 15 + [False] * 15:
+        e2 = g.envelope(e, np.array([moving]), 0.02)
+        assert abs(e2[0] - e[0]) <= 0.02 / 0.2 + 1e-12
+        e = e2
+        seen.append(e[0])
+    assert seen[9] == pytest.approx(1.0) and seen[24] == pytest.approx(0.0)
+
+
+def test_moving_flag_covers_the_stopping_ramp():
+    u = np.array([[1, 0, 0, 0.78], [0, 0, 0, 0.78], [0, 0, 0, 0.7]], float)
+    ref = np.array([[0.1, 0, 0, 0.78], [0.05, 0, 0, 0.78], [0, 0, 0, 0.75]])
+    assert is_moving(u, ref).tolist() == [True, True, False]  # a squat is not a walk
+
+
+def test_prior_lifts_the_foot_in_the_model_only_while_moving():
+    cfg = evaluation_config(load_config("env", ["env.threads=1"]), 2, 5.0)
+    env = LmoEnv(cfg, seed=0, threads=1)
+    u = np.array([[0, 0, 0, 0.78], [1, 0, 0, 0.78]], float)
+    env.reset()
+    env.commands.set_external(np.arange(2), u)
+    heights = []
+    for _ in range(25):  # half a gait period after the envelope is up: the left foot's swing
+        env.step(np.zeros((2, 12)))
+        heights.append(env.state.foot_pos[:, :, 2].copy())
+    h = np.array(heights)
+    assert h[:, 1].max() > 0.03  # the walking robot lifts a foot by centimetres
+    assert h[:, 0].max() < 0.01  # the standing one keeps both feet down
+
+
+def test_bad_prior_config_names_the_key():
+    cfg = load_config("env")
+    cfg["env"]["gait_prior"]["amplitude"] = 2.0
+    with pytest.raises(ConfigError, match="env.gait_prior.amplitude"):
+        GaitPrior.from_cfg(cfg)

@@ -1,0 +1,102 @@
+"""Command probe: ``python -m twist_lmo.probe <expid | exported-dir> [--checkpoint N] [--hold S]``.
+
+Holds each LMO command for ``--hold`` seconds (one env per command, evaluation physics) and prints what the
+robot did: mean body velocity and yaw rate over the hold after the reference ramp, final pelvis height, falls.
+A quicker and more telling read of a training run than its return: does it walk, turn and squat when told?
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from twist_lmo.config import ConfigError
+from twist_lmo.env import LmoEnv
+from twist_lmo.eval import evaluation_config, load_target
+from twist_lmo.runs import RunError
+
+RAMP_S = 1.5  # the reference reaches cruise speed within this; velocities are averaged after it
+
+
+def probe_commands(stand: float, squat: float) -> dict[str, list[float]]:
+    return {
+        "stand": [0, 0, 0, stand],
+        "forward": [1, 0, 0, stand],
+        "backward": [-1, 0, 0, stand],
+        "left": [0, 1, 0, stand],
+        "right": [0, -1, 0, stand],
+        "turn_left": [0, 0, 1, stand],
+        "turn_right": [0, 0, -1, stand],
+        "squat": [0, 0, 0, squat],
+    }
+
+
+def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None) -> dict[str, dict[str, float]]:
+    """Per command: the reference it asks for and the measured mean vx, vy (body frame), yaw rate, height."""
+    env = LmoEnv(evaluation_config(cfg, 8, hold_s + 1.0), seed=2000, threads=threads)
+    env.schema.check_compatible(policy.schema, policy.obs_groups, what="policy")
+    spec = env.command_spec
+    commands = probe_commands(spec.stand_height, spec.height_range[0])
+    u = np.array(list(commands.values()), float)
+    ids = np.arange(len(u))
+    obs = env.reset()
+    env.commands.set_external(ids, u)
+    policy.reset(np.ones(len(u), bool))
+    steps, settle = int(round(hold_s / env.dt)), int(round(RAMP_S / env.dt))
+    vel, fell = [], np.zeros(len(u), bool)
+    for k in range(steps):
+        obs, _, dones, extras = env.step(policy.act(obs))
+        fell |= dones & ~extras["time_outs"]
+        policy.reset(dones)
+        env.commands.set_external(ids, u)
+        s = env.state
+        if k >= settle:
+            vel.append(np.concatenate([s.base_lin_vel[:, :2], s.base_ang_vel[:, 2:3]], axis=1))
+    mean = np.mean(vel, axis=0)
+    target = u[:, :3] * spec.cruise
+    return {
+        name: {
+            "target_vx": target[i, 0], "vx": mean[i, 0],
+            "target_vy": target[i, 1], "vy": mean[i, 1],
+            "target_wz": target[i, 2], "wz": mean[i, 2],
+            "target_h": u[i, 3], "h": float(env.state.base_pos[i, 2]),
+            "fell": float(fell[i]),
+        }
+        for i, name in enumerate(commands)
+    }
+
+
+def format_probe(result: dict[str, dict[str, float]]) -> str:
+    lines = ["| command | vx (target) | vy (target) | yaw rate (target) | height (target) | fell |", "|---|---|---|---|---|---|"]
+    for name, r in result.items():
+        lines.append(
+            f"| {name} | {r['vx']:+.3f} ({r['target_vx']:+.2f}) | {r['vy']:+.3f} ({r['target_vy']:+.2f}) | "
+            f"{r['wz']:+.3f} ({r['target_wz']:+.2f}) | {r['h']:.3f} ({r['target_h']:.2f}) | {'yes' if r['fell'] else 'no'} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m twist_lmo.probe", description=__doc__.splitlines()[0])
+    p.add_argument("target", help="experiment id, run folder, or exported directory")
+    p.add_argument("--checkpoint", type=int, default=None)
+    p.add_argument("--hold", type=float, default=5.0, help="seconds each command is held")
+    p.add_argument("--threads", type=int, default=1)
+    args = p.parse_args(argv)
+    try:
+        if args.hold <= RAMP_S:
+            raise ConfigError(f"--hold must exceed the {RAMP_S} s reference ramp, got {args.hold}")
+        policy, _, label = load_target(args.target, args.checkpoint)
+        result = run_probe(policy, policy.cfg, args.hold, args.threads)
+    except (ConfigError, RunError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"{label}, each command held {args.hold:g} s (velocities averaged after {RAMP_S} s):")
+    print(format_probe(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
