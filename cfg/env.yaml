@@ -16,11 +16,14 @@ env:
   soft_joint_limit: 0.95            # fraction of the joint range beyond which joint_pos_limits penalises
   init_joint_noise: 0.05            # rad, uniform, legs only
   observation_noise: true
-  curriculum:                       # disturbance level (pushes, arm motion, payloads) in [0, 1], moved each iteration
-    start: 0.0                      #   on the realised share of the commanded speed and yaw rate (twist_lmo/curriculum.py)
-    promote: 0.6                    # tracking score at or above: level + step
-    demote: 0.4                     # below: level - step
+  curriculum:                       # level in [0, 2], moved each iteration on the realised share of the commanded
+    start: 0.0                      #   speed and yaw rate (twist_lmo/curriculum.py): assist = 1 - level,
+    promote: 0.5                    #   disturbance (pushes, arm motion, payloads) = level - 1
+    demote: 0.3                     # tracking score at or above promote: level + step; below demote: level - step
     step: 0.02
+  assist:                           # upright assist at assist 1: roll/pitch spring-damper torque on the torso, from the
+    stiffness: 300.0                #   pelvis orientation (N m/rad; the toppling stiffness m g h = 33 x 9.81 x 0.7 = 227)
+    damping: 30.0                   # N m s/rad. Measured: with it, the gait prior alone steps for 5 s without a fall
 
   commands:
     cruise_speed: [0.3, 0.3, 0.3]   # |target| per set flag: x m/s, y m/s, yaw rad/s

@@ -1,10 +1,12 @@
-"""The tracking-gated disturbance curriculum: ratios, promote/demote/hold, config errors, and the env wiring."""
+"""The tracking-gated curriculum: ratios, promote/demote/hold, assist then disturbance, the assist torque on the
+real model, config errors."""
 
 import numpy as np
 import pytest
 
 from twist_lmo.config import ConfigError, load_config
-from twist_lmo.curriculum import DisturbanceCurriculum, tracking_ratios
+from twist_lmo.curriculum import MAX_LEVEL, Curriculum, tracking_ratios, upright_assist_torque
+from twist_lmo.eval import evaluation_config
 from twist_lmo.env import LmoEnv
 
 
@@ -19,7 +21,7 @@ class FakeState:  # only the fields tracking_ratios reads
 def curriculum(**kw):
     cfg = load_config("env")
     cfg["env"]["curriculum"].update(kw)
-    return DisturbanceCurriculum(cfg)
+    return Curriculum(cfg)
 
 
 def test_tracking_ratio_is_the_realised_share_along_the_command():
@@ -48,15 +50,18 @@ def test_level_moves_up_on_tracking_down_on_failure_and_holds_between():
     assert np.isnan(c.stats()["tracking_lin"])
 
 
-def test_level_stays_within_bounds():
-    c = curriculum(start=0.95, step=0.1)
+def test_level_stays_within_bounds_and_splits_into_assist_then_disturbance():
+    c = curriculum(start=1.95, step=0.1)
     c.observe(FakeState([[0.3, 0, 0.3, 0.78]], [[0.3, 0, 0]], [0.3]))
-    assert c.update() == 1.0
+    assert c.update() == MAX_LEVEL
+    for level, assist, disturbance in ((0.0, 1.0, 0.0), (0.25, 0.75, 0.0), (1.0, 0.0, 0.0), (1.5, 0.0, 0.5), (2.0, 0.0, 1.0)):
+        c.level = level
+        assert (c.assist, c.disturbance) == (pytest.approx(assist), pytest.approx(disturbance))
 
 
 @pytest.mark.parametrize(
     "change, message",
-    [({"promote": 0.3, "demote": 0.5}, "demote"), ({"step": 2.0}, "step"), ({"start": -0.1}, "start")],
+    [({"promote": 0.3, "demote": 0.5}, "demote"), ({"step": 2.0}, "step"), ({"start": 2.5}, "start")],
 )
 def test_bad_curriculum_config_names_the_key(change, message):
     with pytest.raises(ConfigError, match=message):
@@ -66,8 +71,36 @@ def test_bad_curriculum_config_names_the_key(change, message):
 def test_env_scales_disturbance_with_the_level():
     cfg = load_config("env", ["env.threads=1", "env.upper_body.clip_p=0"])
     env = LmoEnv(cfg, num_envs=4, seed=0)
-    assert env.disturbance == 0.0 and env.upper_body.amplitude == 0.0
-    env.set_disturbance(1.0)
-    assert env.upper_body.amplitude == 1.0
+    assert env.assist == 1.0 and env.disturbance == 0.0 and env.upper_body.amplitude == 0.0
+    env.set_curriculum_level(MAX_LEVEL)
+    assert env.assist == 0.0 and env.upper_body.amplitude == 1.0
     env.reset()
     assert np.all(env.upper_body.pose_to != 0.0)  # random poses drawn at full amplitude
+
+
+def test_assist_torque_rights_a_tilted_pelvis():
+    tilt = 0.2  # rad about x: the pelvis z axis leans toward -y
+    c, s = np.cos(tilt), np.sin(tilt)
+    rot = np.array([[[1, 0, 0], [0, c, -s], [0, s, c]]], float)
+    tau = upright_assist_torque(rot, np.zeros((1, 3)), 300.0, 30.0)
+    np.testing.assert_allclose(tau[0], [-300.0 * s, 0, 0], atol=1e-9)  # back about -x, nothing about z
+    damp = upright_assist_torque(np.eye(3)[None], np.array([[1.0, 0.0, 2.0]]), 300.0, 30.0)
+    np.testing.assert_allclose(damp[0], [-30.0, 0, 0])  # roll rate damped, yaw rate left alone
+
+
+def test_assist_lets_the_gait_prior_step_without_a_fall_in_the_real_model():
+    def falls_while_stepping(level):
+        cfg = evaluation_config(load_config("env", ["env.threads=1", "env.observation_noise=false"]), 4, 10.0)
+        env = LmoEnv(cfg, seed=0, threads=1)
+        env.set_curriculum_level(level)
+        env.reset()
+        walk = np.tile([1.0, 0.0, 0.0, 0.78], (4, 1))
+        fell = np.zeros(4, bool)
+        for _ in range(200):  # 4 s of the open-loop gait prior (zero policy action)
+            env.commands.set_external(np.arange(4), walk)
+            _, _, dones, extras = env.step(np.zeros((4, 12)))
+            fell |= dones & ~extras["time_outs"]
+        return fell.mean()
+
+    assert falls_while_stepping(MAX_LEVEL) == 1.0  # unassisted, lifting a foot without balancing topples the robot
+    assert falls_while_stepping(0.0) == 0.0  # held upright, it steps

@@ -43,10 +43,10 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
     assert list(d.glob("events.out.tfevents*"))
     ck = load_checkpoint(checkpoints(d)[1])
     assert ck["iter"] == 1 and "actor_state_dict" in ck
-    assert 0.0 <= ck["infos"]["disturbance"] <= 1.0  # the curriculum level resumes with the run
+    assert 0.0 <= ck["infos"]["curriculum_level"] <= 2.0  # the curriculum level resumes with the run
     rows = progress_rows(d)
     assert [r["iteration"] for r in rows] == ["0", "1"]
-    assert {"tracking_lin", "tracking_yaw", "disturbance"} <= set(rows[0])
+    assert {"tracking_lin", "tracking_yaw", "assist", "disturbance"} <= set(rows[0])
     # resume: same expid continues the iteration count and the CSV
     assert train.main(["tiny_a", "cpu", "train.max_iterations=4"]) == 0
     assert max(checkpoints(d)) == 3

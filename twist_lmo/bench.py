@@ -26,6 +26,7 @@ import mujoco.batch
 import numpy as np
 
 from twist_lmo.config import load_config
+from twist_lmo.curriculum import MAX_LEVEL
 from twist_lmo.robot import Robot
 
 
@@ -77,7 +78,7 @@ def bench_env(num_envs: int, threads: int, seconds: float = 6.0) -> dict:
     threads = threads or os.cpu_count() or 1
     raw = raw_physics_rate(cfg, num_envs, threads, seconds)
     env = LmoEnv(cfg, num_envs=num_envs, threads=threads)
-    env.set_disturbance(1.0)  # the disturbance curriculum at full strength: pushes, arm motion, payloads all active
+    env.set_curriculum_level(MAX_LEVEL)  # the curriculum's end: no assist; pushes, arm motion, payloads all active
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1.0, 1.0, (num_envs, env.num_actions))
     env_rate = num_envs * _timed(lambda: env.step(actions), seconds)

@@ -1,9 +1,14 @@
-"""The disturbance curriculum: pushes, upper-body motion and payloads grow only while the policy follows commands.
+"""The training curriculum: first an assisting torque that keeps the torso upright fades out, then pushes,
+upper-body motion and payloads fade in, each step earned by following commands.
 
-A wall-clock ramp (the first design) arrived before walking was learned and taught the policy to stand still
-under disturbance instead. Here the level moves per training iteration on a tracking criterion measured on the
-iteration's own rollouts: the share of the commanded planar speed and yaw rate the robots actually realise,
-projected on the command (``tracking_ratio``: 1 = on target, 0 = not moving, negative = the wrong way).
+Why: without help, PPO keeps both feet on the ground (lifting one means falling), so it never walks within the
+hour (t4, t6 in docs/teacher.md). With the torso held upright the robot can step from the start, learns to walk
+to the command, and then learns to balance as the help is withdrawn; only a robot that walks without help is
+disturbed. The curriculum moves once per training iteration on what that iteration's rollouts show: the share of
+the commanded planar speed and yaw rate the robots realise, projected on the command (``tracking_ratio``:
+1 = on target, 0 = not moving, negative = the wrong way).
+
+One ``level`` in [0, 2] says where training is: assist = clip(1 - level, 0, 1), disturbance = clip(level - 1, 0, 1).
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from twist_lmo.config import ConfigError
 from twist_lmo.mdp.state import State
 
 MIN_COMMANDED = 0.1  # m/s or rad/s: references smaller than this are ramps, not yet a command to measure
+MAX_LEVEL = 2.0
 
 
 def tracking_ratios(s: State) -> tuple[np.ndarray, np.ndarray]:
@@ -27,26 +33,46 @@ def tracking_ratios(s: State) -> tuple[np.ndarray, np.ndarray]:
     return lin, yaw
 
 
-class DisturbanceCurriculum:
-    """``level`` in [0, 1] scales push strength, upper-body amplitude and payload masses. Each iteration
-    (``update``) it rises by ``step`` when the tracking score (mean of the planar and yaw ratios) reached
-    ``promote``, falls by ``step`` below ``demote``, and otherwise holds."""
+def upright_assist_torque(rot: np.ndarray, ang_vel_body: np.ndarray, stiffness: float, damping: float) -> np.ndarray:
+    """(N, 3) world-frame torque on a body (orientation ``rot``, body-frame angular velocity) that pulls its z axis
+    toward vertical and damps roll and pitch
+    rates (a spring-damper about the horizontal axes only: yaw, translation and height are left to the legs)."""
+    z_axis = rot[:, :, 2]
+    restoring = np.cross(z_axis, np.array([0.0, 0.0, 1.0]))  # |.| = sin(tilt), about the axis that rights it
+    w_world = np.einsum("nij,nj->ni", rot, ang_vel_body)
+    w_world[:, 2] = 0.0
+    return stiffness * restoring - damping * w_world
+
+
+class Curriculum:
+    """``level`` rises by ``step`` per iteration when the tracking score (mean of the planar and yaw ratios)
+    reached ``promote``, falls by ``step`` below ``demote``, and otherwise holds."""
 
     def __init__(self, cfg: dict):
-        # a run saved before the curriculum existed: level 0, held (its evaluation and export do not use it)
-        c = cfg["env"].get("curriculum", {"start": 0.0, "promote": 1.0, "demote": 0.0, "step": 0.0})
+        # a run saved before the curriculum existed: no assist, level held (its evaluation and export do not use it)
+        c = cfg["env"].get("curriculum", {"start": 1.0, "promote": 1.0, "demote": 0.0, "step": 0.0})
         try:
             self.promote, self.demote, self.step, self.level = (float(c[k]) for k in ("promote", "demote", "step", "start"))
         except KeyError as e:
             raise ConfigError(f"config key 'env.curriculum.{e.args[0]}' is missing") from None
         if not 0.0 <= self.demote <= self.promote:
             raise ConfigError(f"config keys 'env.curriculum.demote' ({self.demote}) <= 'promote' ({self.promote}) must hold, both >= 0")
-        if not 0.0 <= self.step <= 1.0 or not 0.0 <= self.level <= 1.0:
-            raise ConfigError("config keys 'env.curriculum.step' and 'env.curriculum.start' must lie in [0, 1]")
+        if not 0.0 <= self.step <= 1.0:
+            raise ConfigError(f"config key 'env.curriculum.step' must lie in [0, 1], got {self.step}")
+        if not 0.0 <= self.level <= MAX_LEVEL:
+            raise ConfigError(f"config key 'env.curriculum.start' must lie in [0, {MAX_LEVEL:g}], got {self.level}")
         self._sums = np.zeros(2)
         self._counts = np.zeros(2)
         self.lin_ratio = float("nan")
         self.yaw_ratio = float("nan")
+
+    @property
+    def assist(self) -> float:
+        return float(np.clip(1.0 - self.level, 0.0, 1.0))
+
+    @property
+    def disturbance(self) -> float:
+        return float(np.clip(self.level - 1.0, 0.0, 1.0))
 
     def observe(self, s: State) -> None:
         """Accumulate one control step of tracking (called by the env every step)."""
@@ -69,10 +95,10 @@ class DisturbanceCurriculum:
         score = self.score
         if score == score:
             if score >= self.promote:
-                self.level = min(1.0, self.level + self.step)
+                self.level = min(MAX_LEVEL, self.level + self.step)
             elif score < self.demote:
                 self.level = max(0.0, self.level - self.step)
         return self.level
 
     def stats(self) -> dict[str, float]:
-        return {"tracking_lin": self.lin_ratio, "tracking_yaw": self.yaw_ratio, "disturbance": self.level}
+        return {"tracking_lin": self.lin_ratio, "tracking_yaw": self.yaw_ratio, "assist": self.assist, "disturbance": self.disturbance}

@@ -21,7 +21,7 @@ import numpy as np
 
 from twist_lmo.commands import CommandSampler, CommandSpec, shape_reference
 from twist_lmo.config import ConfigError, require_positive
-from twist_lmo.curriculum import DisturbanceCurriculum
+from twist_lmo.curriculum import MAX_LEVEL, Curriculum, upright_assist_torque
 from twist_lmo.footsteps import count_steps
 from twist_lmo.gait import GaitPrior, is_moving
 from twist_lmo.mdp import events as event_terms
@@ -208,8 +208,13 @@ class LmoEnv:
         self.prev_joint_vel = np.zeros((n, j))
         self.push_timer = np.zeros(n)
         self.episode_sums = {name: np.zeros(n) for name, *_ in self.reward_terms}
-        self.curriculum = DisturbanceCurriculum(self.cfg)
-        self.set_disturbance(self.curriculum.level)
+        self.curriculum = Curriculum(self.cfg)
+        a = self.cfg["env"].get("assist", {"stiffness": 0.0, "damping": 0.0})  # runs saved before the assist existed had none
+        self._assist_gains = (float(a["stiffness"]), float(a["damping"]))
+        self._assisted = False
+        self._assist_body = self.robot.torso_body_id  # measured: on the light pelvis the held torque oscillates
+        self._all_ids = np.arange(self.num_envs)
+        self.set_curriculum_level(self.curriculum.level)
         self._frame_scale = pol.vector("scale")
         self._frame_clip = pol.vector("clip")
         self._frame_noise = pol.vector("noise")
@@ -218,17 +223,19 @@ class LmoEnv:
         self._priv_clip = self._priv.vector("clip")
 
     # ------------------------------------------------------------------------------------------------------
-    def set_disturbance(self, level: float) -> None:
-        """Scale push strength, upper-body amplitude and payload masses (of envs reset from now on) to ``level``
-        of their configured ranges (0 = none, 1 = full)."""
-        self.disturbance = float(np.clip(level, 0.0, 1.0))
-        self.curriculum.level = self.disturbance
+    def set_curriculum_level(self, level: float) -> None:
+        """Move the curriculum (curriculum.py) to ``level`` in [0, 2]: the upright assist is 1 - level (down to 0),
+        and push strength, upper-body amplitude and payload masses (of envs reset from now on) are level - 1 of
+        their configured ranges (from 0)."""
+        self.curriculum.level = float(np.clip(level, 0.0, MAX_LEVEL))
+        self.assist = self.curriculum.assist
+        self.disturbance = self.curriculum.disturbance
         self.upper_body.set_level(self.disturbance)
 
     def update_curriculum(self) -> float:
-        """One training iteration ended: move the disturbance level on the tracking just measured (curriculum.py)."""
-        self.set_disturbance(self.curriculum.update())
-        return self.disturbance
+        """One training iteration ended: move the curriculum on the tracking just measured; returns the level."""
+        self.set_curriculum_level(self.curriculum.update())
+        return self.curriculum.level
 
     def set_payload(self, ids: np.ndarray, payload: np.ndarray) -> None:
         """Set [left hand, right hand, torso] payload masses (kg) of these envs now."""
@@ -315,6 +322,7 @@ class LmoEnv:
         ctrl[:, r.actuator_ids[r.leg_idx]] = np.clip(leg, r.joint_range[r.leg_idx, 0], r.joint_range[r.leg_idx, 1])
         ctrl[:, r.actuator_ids[r.upper_idx]] = self.upper_body.step(self.dt)
         self._apply_pushes()
+        self._apply_assist()
         self.batch.step(nstep=self.decimation, stage=mujoco.mjtStage.mjSTAGE_VEL)
         self.episode_length_buf += 1
         self.gait_phase = np.mod(self.gait_phase + self.dt / self.gait_period, 1.0)
@@ -347,6 +355,17 @@ class LmoEnv:
         self.state = s
         obs = self._observe(s, reset_ids=done_ids)
         return obs, rewards, dones, extras
+
+    def _apply_assist(self) -> None:
+        """The curriculum's upright assist on the torso (curriculum.upright_assist_torque), held for the step."""
+        on = self.assist > 0.0 and self._assist_gains[0] > 0.0
+        if not (on or self._assisted):
+            return
+        s, body = self.state, self._assist_body  # (evaluation never assists: its torso wrenches stay untouched)
+        xfrc = self._xfrc[self._all_ids]
+        xfrc[:, body, 3:6] = self.assist * upright_assist_torque(s.base_rot, s.base_ang_vel, *self._assist_gains) if on else 0.0
+        self._xfrc[self._all_ids] = xfrc
+        self._assisted = on
 
     def _apply_pushes(self) -> None:
         if not self._push["enabled"]:

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from twist_lmo.config import ConfigError
+from twist_lmo.curriculum import MAX_LEVEL
 from twist_lmo.env import LmoEnv, command_spec
 from twist_lmo.policy import TrainedActor, load_actor
 from twist_lmo.runs import RunError, write_text
@@ -29,11 +30,12 @@ DEFAULT_SUITES = ("cfg/suites/lmo_basic.yaml", "cfg/suites/wbvla_table3.yaml")
 
 
 def evaluation_config(cfg: dict, num_envs: int, episode_s: float) -> dict:
-    """The training config with the randomization, pushes and random upper-body motion switched off."""
+    """The training config with no assist, and the randomization, pushes and random upper-body motion switched off."""
     c = copy.deepcopy(cfg)
     e = c["env"]
     e["num_envs"] = num_envs
     e["episode_length_s"] = float(episode_s)
+    e["curriculum"] = {"start": MAX_LEVEL, "promote": 1.0, "demote": 0.0, "step": 0.0}  # no assist (disturbances off below)
     e["push"]["enabled"] = False
     e["commands"]["sampler"]["speed_scale"] = [1.0, 1.0]  # cruise speeds, as deployed
     for term in e["randomization"].values():

@@ -43,6 +43,7 @@ from torch import nn
 
 from twist_lmo import deploy
 from twist_lmo.config import ConfigError
+from twist_lmo.curriculum import MAX_LEVEL
 from twist_lmo.env import LmoEnv, command_spec
 from twist_lmo.gait import GaitPrior
 from twist_lmo.mdp import observations as obs_terms
@@ -345,7 +346,7 @@ def record_rollout(actor: TrainedActor, steps: int, envs: int, seed: int = 7) ->
     cfg = copy.deepcopy(actor.cfg)
     cfg["env"]["num_envs"] = envs
     env = LmoEnv(cfg, num_envs=envs, seed=seed, threads=1)
-    env.set_disturbance(1.0)  # the disturbance curriculum (pushes, arm motion, payloads) at its end-of-training level
+    env.set_curriculum_level(MAX_LEVEL)  # the curriculum's end: no assist; pushes, arm motion, payloads at full strength
     pol, n = env.schema["policy"], env.num_envs
     priv_terms = env.schema["privileged"].terms
     rows = np.arange(n)
@@ -425,7 +426,7 @@ def parity(actor: TrainedActor, graph: DeployGraph, out_dir: Path, meta: dict, s
         "envs": envs,
         "resets": int(rec["dones"].sum()),
         "reference": "the checkpoint's actor (rsl-rl, eager) on the training env's observations; targets by control.target in float64",
-        "env": "training config at disturbance level 1 "
+        "env": "training config at the curriculum's end (no assist) "
         "(randomization, observation noise, sensor lag, action delay, pushes, upper-body motion)",
         "compared": diffs,
         "joint_range_clip_active_fraction": float(np.mean(unclipped != ref_t)),

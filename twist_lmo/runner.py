@@ -3,7 +3,7 @@
 - checkpoints written atomically;
 - one console line per iteration and a CSV of per-iteration figures (the rsl-rl block goes to TensorBoard only);
 - a wall-clock limit (``train.max_minutes``), checked every iteration, that saves and stops cleanly;
-- the disturbance curriculum moved once per iteration (and saved with each checkpoint), periodic callbacks
+- the curriculum (curriculum.py) moved once per iteration (and saved with each checkpoint), periodic callbacks
   (suite evaluation).
 """
 
@@ -37,7 +37,7 @@ class CompactLogger(Logger):
         self.csv_path = csv_path
         self.term_names = term_names
         self.clock = clock  # () -> (elapsed_s, limit_s)
-        self.curriculum = curriculum  # () -> tracking ratios and disturbance level of the iteration
+        self.curriculum = curriculum  # () -> tracking ratios, assist and disturbance of the iteration
         self.columns = ["iteration", "elapsed_s", "env_steps", "steps_per_s", "mean_return", "mean_episode_length", "fell"]
         self.columns += list(curriculum())
         self.columns += [f"rew_{t}" for t in term_names]
@@ -72,7 +72,7 @@ class CompactLogger(Logger):
             self.writer.add_scalar(f"Curriculum/{k}", v, it)
         print(
             f"it {it:5d} | {fps:7.0f} steps/s | return {mean_ret:8.2f} | ep len {mean_len:6.1f} | fell {extras.get('Episode_Termination/fell', float('nan')):.2f} | "
-            + f"track lin {cur['tracking_lin']:+.2f} yaw {cur['tracking_yaw']:+.2f} dist {cur['disturbance']:.2f} | "
+            + f"track lin {cur['tracking_lin']:+.2f} yaw {cur['tracking_yaw']:+.2f} assist {cur['assist']:.2f} dist {cur['disturbance']:.2f} | "
             + " ".join(f"{k} {v:+.3f}" for k, v in main)
             + f" | {elapsed / 60:5.1f} min, ETA {eta / 60:4.1f} min",
             flush=True,
@@ -102,13 +102,13 @@ class LmoRunner(OnPolicyRunner):
     def save(self, path: str, infos: dict | None = None) -> None:
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
-        saved["infos"] = {**(infos or {}), "elapsed_s": self.clock()[0], "disturbance": self.env.env.disturbance}
+        saved["infos"] = {**(infos or {}), "elapsed_s": self.clock()[0], "curriculum_level": self.env.env.curriculum.level}
         save_checkpoint(saved, Path(path))
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None) -> dict:
         infos = super().load(path, load_cfg, strict, map_location) or {}
         self.elapsed_before = float(infos.get("elapsed_s", 0.0))
-        self.env.env.set_disturbance(float(infos.get("disturbance", self.env.env.disturbance)))
+        self.env.env.set_curriculum_level(float(infos.get("curriculum_level", self.env.env.curriculum.level)))
         self.session_start = time.monotonic()
         return infos
 
