@@ -19,7 +19,8 @@ env:
   curriculum:                       # level in [0, 2], moved each iteration on the realised share of the commanded
     start: 0.0                      #   speed and yaw rate (twist_lmo/curriculum.py): assist = 1 - level,
     promote: 0.5                    #   disturbance (pushes, arm motion, payloads) = level - 1
-    demote: 0.3                     # tracking score at or above promote: level + step; below demote: level - step
+    demote: 0.3                     # tracking score >= promote and falls <= max_falls: level + step
+    max_falls: 0.2                  # score < demote or more falls than this per robot per episode: level - step
     step: 0.02
   assist:                           # upright assist at assist 1: roll/pitch spring-damper torque on the torso, from the
     stiffness: 300.0                #   pelvis orientation (N m/rad; the toppling stiffness m g h = 33 x 9.81 x 0.7 = 227)

@@ -10,9 +10,10 @@ from twist_lmo.eval import evaluation_config
 from twist_lmo.env import LmoEnv
 
 
-class FakeState:  # only the fields tracking_ratios reads
-    def __init__(self, reference, lin_vel, yaw_rate):
+class FakeState:  # only the fields the curriculum reads
+    def __init__(self, reference, lin_vel, yaw_rate, fell=False):
         self.reference = np.asarray(reference, float)
+        self.terminated = np.full(len(self.reference), fell)
         self.base_lin_vel = np.asarray(lin_vel, float)
         self.base_ang_vel = np.zeros((len(self.reference), 3))
         self.base_ang_vel[:, 2] = yaw_rate
@@ -21,7 +22,7 @@ class FakeState:  # only the fields tracking_ratios reads
 def curriculum(**kw):
     cfg = load_config("env")
     cfg["env"]["curriculum"].update(kw)
-    return Curriculum(cfg)
+    return Curriculum(cfg, episode_steps=10)
 
 
 def test_tracking_ratio_is_the_realised_share_along_the_command():
@@ -38,7 +39,7 @@ def test_tracking_ratio_is_the_realised_share_along_the_command():
 
 
 def test_level_moves_up_on_tracking_down_on_failure_and_holds_between():
-    c = curriculum(start=0.5, promote=0.6, demote=0.4, step=0.1)
+    c = curriculum(start=0.5, promote=0.6, demote=0.4, step=0.1, max_falls=0.5)
     on_target = FakeState([[0.3, 0, 0.3, 0.78]], [[0.3, 0, 0]], [0.3])
     idle = FakeState([[0.3, 0, 0.3, 0.78]], [[0.0, 0, 0]], [0.0])
     half = FakeState([[0.3, 0, 0.3, 0.78]], [[0.15, 0, 0]], [0.15])
@@ -48,6 +49,10 @@ def test_level_moves_up_on_tracking_down_on_failure_and_holds_between():
         assert c.update() == pytest.approx(expected)
     assert c.update() == pytest.approx(0.6)  # nothing commanded in the window: hold
     assert np.isnan(c.stats()["tracking_lin"])
+    falling = FakeState([[0.3, 0, 0.3, 0.78]], [[0.3, 0, 0]], [0.3], fell=True)
+    for _ in range(3):
+        c.observe(falling)  # on target, but falling: 10 falls per 10-step episode
+    assert c.update() == pytest.approx(0.5) and c.fall_rate == pytest.approx(10.0)
 
 
 def test_level_stays_within_bounds_and_splits_into_assist_then_disturbance():

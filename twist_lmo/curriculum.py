@@ -46,15 +46,24 @@ def upright_assist_torque(rot: np.ndarray, ang_vel_body: np.ndarray, stiffness: 
 
 class Curriculum:
     """``level`` rises by ``step`` per iteration when the tracking score (mean of the planar and yaw ratios)
-    reached ``promote``, falls by ``step`` below ``demote``, and otherwise holds."""
+    reached ``promote`` and the robots fell at most ``max_falls`` times per episode length; it falls by ``step``
+    when the score is below ``demote`` or the fall rate above ``max_falls``; otherwise it holds. (Falling robots
+    still move roughly the commanded way, so tracking alone let the first run withdraw the assist while every
+    robot fell.)"""
 
-    def __init__(self, cfg: dict):
+    def __init__(self, cfg: dict, episode_steps: int):
         # a run saved before the curriculum existed: no assist, level held (its evaluation and export do not use it)
-        c = cfg["env"].get("curriculum", {"start": 1.0, "promote": 1.0, "demote": 0.0, "step": 0.0})
+        c = cfg["env"].get("curriculum", {"start": 1.0, "promote": 1.0, "demote": 0.0, "step": 0.0, "max_falls": 1.0})
         try:
-            self.promote, self.demote, self.step, self.level = (float(c[k]) for k in ("promote", "demote", "step", "start"))
+            self.promote, self.demote, self.step, self.level, self.max_falls = (
+                float(c[k]) for k in ("promote", "demote", "step", "start", "max_falls")
+            )
         except KeyError as e:
             raise ConfigError(f"config key 'env.curriculum.{e.args[0]}' is missing") from None
+        self.episode_steps = int(episode_steps)
+        self._falls = 0
+        self._env_steps = 0
+        self.fall_rate = float("nan")
         if not 0.0 <= self.demote <= self.promote:
             raise ConfigError(f"config keys 'env.curriculum.demote' ({self.demote}) <= 'promote' ({self.promote}) must hold, both >= 0")
         if not 0.0 <= self.step <= 1.0:
@@ -75,7 +84,9 @@ class Curriculum:
         return float(np.clip(self.level - 1.0, 0.0, 1.0))
 
     def observe(self, s: State) -> None:
-        """Accumulate one control step of tracking (called by the env every step)."""
+        """Accumulate one control step of tracking and falls (called by the env every step)."""
+        self._falls += int(np.sum(s.terminated))
+        self._env_steps += len(s.terminated)
         for k, ratio in enumerate(tracking_ratios(s)):
             ok = ~np.isnan(ratio)
             self._sums[k] += np.clip(ratio[ok], -1.0, 2.0).sum()
@@ -90,15 +101,18 @@ class Curriculum:
         """Close the measurement window (one iteration), move the level, return it."""
         means = np.where(self._counts > 0, self._sums / np.maximum(self._counts, 1), np.nan)
         self.lin_ratio, self.yaw_ratio = float(means[0]), float(means[1])
+        self.fall_rate = self._falls * self.episode_steps / self._env_steps if self._env_steps else float("nan")
         self._sums[:] = 0.0
         self._counts[:] = 0.0
+        self._falls = self._env_steps = 0
         score = self.score
         if score == score:
-            if score >= self.promote:
-                self.level = min(MAX_LEVEL, self.level + self.step)
-            elif score < self.demote:
+            if score < self.demote or self.fall_rate > self.max_falls:
                 self.level = max(0.0, self.level - self.step)
+            elif score >= self.promote:
+                self.level = min(MAX_LEVEL, self.level + self.step)
         return self.level
 
     def stats(self) -> dict[str, float]:
-        return {"tracking_lin": self.lin_ratio, "tracking_yaw": self.yaw_ratio, "assist": self.assist, "disturbance": self.disturbance}
+        return {"tracking_lin": self.lin_ratio, "tracking_yaw": self.yaw_ratio, "fall_rate": self.fall_rate,
+                "assist": self.assist, "disturbance": self.disturbance}

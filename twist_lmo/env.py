@@ -208,7 +208,7 @@ class LmoEnv:
         self.prev_joint_vel = np.zeros((n, j))
         self.push_timer = np.zeros(n)
         self.episode_sums = {name: np.zeros(n) for name, *_ in self.reward_terms}
-        self.curriculum = Curriculum(self.cfg)
+        self.curriculum = Curriculum(self.cfg, self.max_episode_length)
         a = self.cfg["env"].get("assist", {"stiffness": 0.0, "damping": 0.0})  # runs saved before the assist existed had none
         self._assist_gains = (float(a["stiffness"]), float(a["damping"]))
         self._assisted = False

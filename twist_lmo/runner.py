@@ -72,7 +72,7 @@ class CompactLogger(Logger):
             self.writer.add_scalar(f"Curriculum/{k}", v, it)
         print(
             f"it {it:5d} | {fps:7.0f} steps/s | return {mean_ret:8.2f} | ep len {mean_len:6.1f} | fell {extras.get('Episode_Termination/fell', float('nan')):.2f} | "
-            + f"track lin {cur['tracking_lin']:+.2f} yaw {cur['tracking_yaw']:+.2f} assist {cur['assist']:.2f} dist {cur['disturbance']:.2f} | "
+            + f"track lin {cur['tracking_lin']:+.2f} yaw {cur['tracking_yaw']:+.2f} falls {cur['fall_rate']:.2f} assist {cur['assist']:.2f} dist {cur['disturbance']:.2f} | "
             + " ".join(f"{k} {v:+.3f}" for k, v in main)
             + f" | {elapsed / 60:5.1f} min, ETA {eta / 60:4.1f} min",
             flush=True,

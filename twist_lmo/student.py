@@ -488,13 +488,15 @@ def main(argv: list[str] | None = None) -> int:
         remaining = prepare_run(runner, cfg, args.expid, device, resuming, wrap_eval=guarded)
         if not resuming and s["algo"] == "rlbc" and s["init_critic_from_teacher"]:
             print(init_critic_from_teacher(runner, cfg, teacher), flush=True)
+        if not resuming:  # the student starts where the teacher's curriculum ended (assist, disturbances)
+            env.set_curriculum_level(float((teacher.checkpoint_data.get("infos") or {}).get("curriculum_level", env.curriculum.level)))
         t = cfg["train"]
         sched = {"rlbc": "bc_schedule", "dagger": "beta_schedule"}.get(s["algo"])
         sched = getattr(runner.alg, sched).describe() if sched else "-"
         print(
             f"student {args.expid} ({s['algo']}, {s['policy']}, history {cfg['env']['short_history_length']}) from teacher "
             f"{ref['expid']} {ref['checkpoint']} on {device}: {env.num_envs} envs, up to {remaining} iterations, "
-            f"{t['max_minutes']} min; {'BC weight' if s['algo'] == 'rlbc' else 'beta'}: {sched}",
+            f"{t['max_minutes']} min; {'BC weight' if s['algo'] == 'rlbc' else 'beta'}: {sched}; curriculum level {env.curriculum.level:.2f}",
             flush=True,
         )
         why = runner.learn_until_done(remaining, init_at_random_ep_len=not resuming)
