@@ -22,6 +22,7 @@ env:
     demote: 0.3                     # tracking score >= promote and falls <= max_falls: level + step
     max_falls: 0.2                  # score < demote or more falls than this per robot per episode: level - step
     step: 0.02
+    assist_until: 0.5               # share of the training budget by which the assist is gone regardless (level >= 1)
   assist:                           # upright assist at assist 1: roll/pitch spring-damper torque on the torso, from the
     stiffness: 300.0                #   pelvis orientation (N m/rad; the toppling stiffness m g h = 33 x 9.81 x 0.7 = 227)
     damping: 30.0                   # N m s/rad. Measured: with it, the gait prior alone steps for 5 s without a fall

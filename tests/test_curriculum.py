@@ -55,6 +55,12 @@ def test_level_moves_up_on_tracking_down_on_failure_and_holds_between():
     assert c.update() == pytest.approx(0.5) and c.fall_rate == pytest.approx(10.0)
 
 
+def test_assist_is_withdrawn_by_its_deadline_whatever_the_tracking():
+    c = curriculum(start=0.0, step=0.02, assist_until=0.5)
+    assert c.update(progress=0.25) == pytest.approx(0.5)  # nothing tracked: the floor alone moves it
+    assert c.update(progress=0.6) == pytest.approx(1.0) and c.assist == 0.0
+
+
 def test_level_stays_within_bounds_and_splits_into_assist_then_disturbance():
     c = curriculum(start=1.95, step=0.1)
     c.observe(FakeState([[0.3, 0, 0.3, 0.78]], [[0.3, 0, 0]], [0.3]))

@@ -267,7 +267,7 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
     from twist_lmo.mdp import observations as obs_terms
 
     leg_ctrl = env.robot.actuator_ids[env.robot.leg_idx]
-    resets = 0
+    resets, envelope = 0, 0.0
     for k in range(150):
         s = env.state
         priv = np.concatenate([obs_terms.TERMS[t.name][0](s) for t in priv_terms], axis=1) if ctl.policy.needs_privileged else None
@@ -275,6 +275,7 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
         assert np.abs(ctl.frame - env.raw_frame(s)).max() < 1e-12
         assert targets.shape == (2, 12)
         _, _, dones, _ = env.step(ctl.last_action)
+        envelope = max(envelope, ctl.envelope[1])
         kept = ~dones  # a reset sets ctrl back to the default pose
         np.testing.assert_allclose(env.batch.bind("ctrl")[kept][:, leg_ctrl], targets[kept], atol=1e-6)  # control.target, prior included
         if k == 60:  # a reset of robot 0 mid-episode, as after a fall
@@ -283,7 +284,7 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
         ctl.reset(dones)
         resets += int(dones.sum())
     assert resets >= 1
-    assert ctl.envelope[1] == 1.0 and np.ptp(ctl.gait_prior.leg_offsets(np.linspace(0, 1, 5), np.ones(5))) > 0.3
+    assert envelope == 1.0 and np.ptp(ctl.gait_prior.leg_offsets(np.linspace(0, 1, 5), np.ones(5))) > 0.3
     # single-robot form: 1-D inputs give 1-D targets
     one = LmoController.load(d)
     s = env.state

@@ -45,7 +45,7 @@ def test_prior_lifts_the_foot_in_the_model_only_while_moving():
     env.reset()
     env.commands.set_external(np.arange(2), u)
     heights = []
-    for _ in range(25):  # half a gait period after the envelope is up: the left foot's swing
+    for _ in range(40):  # a gait period: the envelope rises, then each foot swings
         env.step(np.zeros((2, 12)))
         heights.append(env.state.foot_pos[:, :, 2].copy())
     h = np.array(heights)

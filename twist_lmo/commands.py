@@ -68,7 +68,7 @@ class CommandSpec:
         if u.shape[-1] != 4:
             raise ValueError(f"command must have 4 entries [s_x, s_y, s_psi, h*], got shape {u.shape}")
         flags = u[..., :3]
-        if not np.all(np.isin(flags, (-1.0, 0.0, 1.0))):
+        if not np.all((flags == 0.0) | (np.abs(flags) == 1.0)):  # (cheaper than np.isin on a control tick)
             raise ValueError(f"command flags must be -1, 0 or 1, got {flags.tolist()}")
         lo, hi = self.height_range
         if not np.all((u[..., 3] >= lo - 1e-9) & (u[..., 3] <= hi + 1e-9)):
@@ -86,7 +86,7 @@ def shape_reference(ref: np.ndarray, u: np.ndarray, spec: CommandSpec, speed_sca
     step = np.empty(4)
     step[:3] = spec.accel * spec.dt
     step[3] = spec.height_rate * spec.dt
-    return ref + np.clip(target - ref, -step, step)
+    return ref + np.minimum(np.maximum(target - ref, -step), step)  # np.clip costs more on these small arrays
 
 
 def primitive_command(name: str, spec: CommandSpec, sign: int = 1, height: float | None = None) -> np.ndarray:

@@ -53,10 +53,10 @@ class Curriculum:
 
     def __init__(self, cfg: dict, episode_steps: int):
         # a run saved before the curriculum existed: no assist, level held (its evaluation and export do not use it)
-        c = cfg["env"].get("curriculum", {"start": 1.0, "promote": 1.0, "demote": 0.0, "step": 0.0, "max_falls": 1.0})
+        c = cfg["env"].get("curriculum", {"start": 1.0, "promote": 1.0, "demote": 0.0, "step": 0.0, "max_falls": 1.0, "assist_until": 1.0})
         try:
-            self.promote, self.demote, self.step, self.level, self.max_falls = (
-                float(c[k]) for k in ("promote", "demote", "step", "start", "max_falls")
+            self.promote, self.demote, self.step, self.level, self.max_falls, self.assist_until = (
+                float(c[k]) for k in ("promote", "demote", "step", "start", "max_falls", "assist_until")
             )
         except KeyError as e:
             raise ConfigError(f"config key 'env.curriculum.{e.args[0]}' is missing") from None
@@ -68,6 +68,8 @@ class Curriculum:
             raise ConfigError(f"config keys 'env.curriculum.demote' ({self.demote}) <= 'promote' ({self.promote}) must hold, both >= 0")
         if not 0.0 <= self.step <= 1.0:
             raise ConfigError(f"config key 'env.curriculum.step' must lie in [0, 1], got {self.step}")
+        if not 0.0 < self.assist_until <= 1.0:
+            raise ConfigError(f"config key 'env.curriculum.assist_until' must lie in (0, 1], got {self.assist_until}")
         if not 0.0 <= self.level <= MAX_LEVEL:
             raise ConfigError(f"config key 'env.curriculum.start' must lie in [0, {MAX_LEVEL:g}], got {self.level}")
         self._sums = np.zeros(2)
@@ -97,8 +99,10 @@ class Curriculum:
         ratios = [r for r in (self.lin_ratio, self.yaw_ratio) if r == r]
         return float(np.mean(ratios)) if ratios else float("nan")
 
-    def update(self) -> float:
-        """Close the measurement window (one iteration), move the level, return it."""
+    def update(self, progress: float = 0.0) -> float:
+        """Close the measurement window (one iteration), move the level, return it. ``progress`` in [0, 1] is the
+        share of the training budget spent: the assist is withdrawn by ``assist_until`` of it whatever the tracking
+        (level >= progress / assist_until), so a run that has not earned it by then learns to balance unaided."""
         means = np.where(self._counts > 0, self._sums / np.maximum(self._counts, 1), np.nan)
         self.lin_ratio, self.yaw_ratio = float(means[0]), float(means[1])
         self.fall_rate = self._falls * self.episode_steps / self._env_steps if self._env_steps else float("nan")
@@ -111,6 +115,7 @@ class Curriculum:
                 self.level = max(0.0, self.level - self.step)
             elif score >= self.promote:
                 self.level = min(MAX_LEVEL, self.level + self.step)
+        self.level = max(self.level, min(1.0, progress / self.assist_until))
         return self.level
 
     def stats(self) -> dict[str, float]:

@@ -514,8 +514,8 @@ class LmoController:
 
 def control_targets(action, prior_offsets, default_leg, action_scale: float, action_clip: float, leg_range) -> np.ndarray:
     """control.target: clip(default + gait prior + action_scale * clip(action), joint range), as the env applies it."""
-    a = np.clip(np.asarray(action, np.float64), -action_clip, action_clip)
-    return np.clip(default_leg + prior_offsets + action_scale * a, leg_range[:, 0], leg_range[:, 1])
+    a = np.minimum(np.maximum(np.asarray(action, np.float64), -action_clip), action_clip)
+    return np.minimum(np.maximum(default_leg + prior_offsets + action_scale * a, leg_range[:, 0]), leg_range[:, 1])
 
 
 def load_controller(

@@ -232,9 +232,10 @@ class LmoEnv:
         self.disturbance = self.curriculum.disturbance
         self.upper_body.set_level(self.disturbance)
 
-    def update_curriculum(self) -> float:
-        """One training iteration ended: move the curriculum on the tracking just measured; returns the level."""
-        self.set_curriculum_level(self.curriculum.update())
+    def update_curriculum(self, progress: float = 0.0) -> float:
+        """One training iteration ended (``progress``: share of the training budget spent): move the curriculum on
+        the tracking and falls just measured; returns the level."""
+        self.set_curriculum_level(self.curriculum.update(progress))
         return self.curriculum.level
 
     def set_payload(self, ids: np.ndarray, payload: np.ndarray) -> None:
@@ -317,7 +318,9 @@ class LmoEnv:
         self.action_history[:, 0] = a
         applied = self.action_history[np.arange(n), self.events.context["action_delay"]]
         ctrl = self._ctrl
-        self.gait_envelope = self.gait_prior.envelope(self.gait_envelope, is_moving(self.commands.u, self.reference), self.dt)
+        # the prior follows the command the policy observed (an external command set since then takes effect next step)
+        observed = self.state
+        self.gait_envelope = self.gait_prior.envelope(self.gait_envelope, is_moving(observed.command, observed.reference), self.dt)
         leg = r.default_joint_pos[r.leg_idx] + self.gait_prior.leg_offsets(self.gait_phase, self.gait_envelope) + self.action_scale * applied
         ctrl[:, r.actuator_ids[r.leg_idx]] = np.clip(leg, r.joint_range[r.leg_idx, 0], r.joint_range[r.leg_idx, 1])
         ctrl[:, r.actuator_ids[r.upper_idx]] = self.upper_body.step(self.dt)

@@ -35,7 +35,7 @@ def evaluation_config(cfg: dict, num_envs: int, episode_s: float) -> dict:
     e = c["env"]
     e["num_envs"] = num_envs
     e["episode_length_s"] = float(episode_s)
-    e["curriculum"] = {"start": MAX_LEVEL, "promote": 1.0, "demote": 0.0, "step": 0.0, "max_falls": 1.0}  # no assist (disturbances off below)
+    e["curriculum"] = {"start": MAX_LEVEL, "promote": 1.0, "demote": 0.0, "step": 0.0, "max_falls": 1.0, "assist_until": 1.0}  # no assist (disturbances off below)
     e["push"]["enabled"] = False
     e["commands"]["sampler"]["speed_scale"] = [1.0, 1.0]  # cruise speeds, as deployed
     for term in e["randomization"].values():

@@ -56,7 +56,7 @@ class GaitPrior:
     def envelope(self, envelope: np.ndarray, moving: np.ndarray, dt: float) -> np.ndarray:
         """One control step of the envelope toward 1 (moving) or 0, at most dt / ramp_s per step."""
         step = dt / self.ramp_s
-        return np.clip(envelope + np.clip(moving.astype(np.float64) - envelope, -step, step), 0.0, 1.0)
+        return envelope + np.minimum(np.maximum(moving - envelope, -step), step)  # stays in [0, 1]
 
     def leg_offsets(self, phase: np.ndarray, envelope: np.ndarray) -> np.ndarray:
         """(N, 12) leg target offsets, LEG_JOINTS order, for gait phases (N,) and envelopes (N,)."""
@@ -68,4 +68,4 @@ class GaitPrior:
 
 def is_moving(u: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """A command flag is set, or the shaped reference velocity has not yet come to rest: (N,) bool."""
-    return np.any(u[:, :3] != 0, axis=1) | np.any(np.abs(reference[:, :3]) > 1e-6, axis=1)
+    return (np.abs(u[:, :3]).max(axis=1) > 0) | (np.abs(reference[:, :3]).max(axis=1) > 1e-6)

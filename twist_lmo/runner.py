@@ -94,6 +94,7 @@ class LmoRunner(OnPolicyRunner):
         self.logger.configure(Path(log_dir) / "progress.csv", term_names, self.clock, env.env.curriculum.stats)
         self.iteration_callbacks.append(LmoRunner._after_iteration)
         self.periodic: list[tuple[int, Callable[["LmoRunner", int], None]]] = []
+        self.total_iterations = 1  # set by learn_until_done: the curriculum's clock when there is no time limit
 
     def clock(self) -> tuple[float, float]:
         elapsed = self.elapsed_before + time.monotonic() - self.session_start
@@ -113,8 +114,9 @@ class LmoRunner(OnPolicyRunner):
         return infos
 
     def _after_iteration(self, it: int, loss_dict: dict, stats_dict: dict) -> None:
-        self.env.env.update_curriculum()
-        elapsed, _ = self.clock()
+        elapsed, limit = self.clock()
+        progress = elapsed / limit if self.max_seconds else (it + 1) / max(self.total_iterations, 1)
+        self.env.env.update_curriculum(progress)
         for every, fn in self.periodic:
             if every > 0 and it > 0 and it % every == 0:
                 fn(self, it)
@@ -123,6 +125,7 @@ class LmoRunner(OnPolicyRunner):
             raise StopTraining(f"wall-clock limit of {self.max_seconds / 60:.1f} min reached at iteration {it}")
 
     def learn_until_done(self, num_iterations: int, init_at_random_ep_len: bool) -> str:
+        self.total_iterations = (self.current_learning_iteration or 0) + num_iterations
         try:
             self.learn(num_iterations, init_at_random_ep_len=init_at_random_ep_len)
         except StopTraining as stop:
