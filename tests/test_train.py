@@ -7,11 +7,12 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 import torch
 
 from twist_lmo import eval as evaluation
-from twist_lmo import train
+from twist_lmo import probe, train
 from twist_lmo.runs import LOGS_DIR, RunError, checkpoints, load_checkpoint, run_dir
 
 TINY = ["env.num_envs=8", "env.threads=1", "train.eval_interval=0", "train.runner.num_steps_per_env=8",
@@ -62,6 +63,11 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
     r = json.loads(report.read_text())
     assert set(r["suites"]["tiny"]["scenarios"]) == {"stand", "step"}
     assert len(r["suites"]["tiny"]["scenarios"]["stand"]["per_seed"]) == 2
+    actor = evaluation.load_target("tiny_a", None)[0]
+    held = probe.run_probe(actor, actor.cfg, hold_s=2.0, threads=1)
+    assert set(held) == {"stand", "forward", "backward", "left", "right", "turn_left", "turn_right", "squat"}
+    assert all(np.isfinite(list(v.values())).all() for v in held.values())
+    assert probe.main(["tiny_a", "--hold", "1.0"]) == 2  # shorter than the reference ramp: refused
 
 
 def test_sigkill_mid_run_loses_at_most_one_save_interval():

@@ -2,7 +2,8 @@
 
 Holds each LMO command for ``--hold`` seconds (one env per command, evaluation physics) and prints what the
 robot did: mean body velocity and yaw rate over the hold after the reference ramp, final pelvis height, falls.
-A quicker and more telling read of a training run than its return: does it walk, turn and squat when told?
+and the highest foot lift (a policy that never lifts a foot cannot walk, whatever its return).
+A quicker and more telling read of a training run than its return: does it step, walk, turn and squat when told?
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ def probe_commands(stand: float, squat: float) -> dict[str, list[float]]:
 
 
 def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None) -> dict[str, dict[str, float]]:
-    """Per command: the reference it asks for and the measured mean vx, vy (body frame), yaw rate, height."""
+    """Per command: the reference it asks for and the measured mean vx, vy (body frame), yaw rate, final height,
+    highest foot lift (m above the sole's standing height) and whether it fell."""
     env = LmoEnv(evaluation_config(cfg, 8, hold_s + 1.0), seed=2000, threads=threads)
     env.schema.check_compatible(policy.schema, policy.obs_groups, what="policy")
     spec = env.command_spec
@@ -46,12 +48,15 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
     policy.reset(np.ones(len(u), bool))
     steps, settle = int(round(hold_s / env.dt)), int(round(RAMP_S / env.dt))
     vel, fell = [], np.zeros(len(u), bool)
+    sole0 = env.state.foot_pos[:, :, 2].copy()
+    lift = np.zeros(len(u))
     for k in range(steps):
         obs, _, dones, extras = env.step(policy.act(obs))
         fell |= dones & ~extras["time_outs"]
         policy.reset(dones)
         env.commands.set_external(ids, u)
         s = env.state
+        lift = np.where(fell, lift, np.maximum(lift, (s.foot_pos[:, :, 2] - sole0).max(axis=1)))
         if k >= settle:
             vel.append(np.concatenate([s.base_lin_vel[:, :2], s.base_ang_vel[:, 2:3]], axis=1))
     mean = np.mean(vel, axis=0)
@@ -62,18 +67,18 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
             "target_vy": target[i, 1], "vy": mean[i, 1],
             "target_wz": target[i, 2], "wz": mean[i, 2],
             "target_h": u[i, 3], "h": float(env.state.base_pos[i, 2]),
-            "fell": float(fell[i]),
+            "foot_lift": float(lift[i]), "fell": float(fell[i]),
         }
         for i, name in enumerate(commands)
     }
 
 
 def format_probe(result: dict[str, dict[str, float]]) -> str:
-    lines = ["| command | vx (target) | vy (target) | yaw rate (target) | height (target) | fell |", "|---|---|---|---|---|---|"]
+    lines = ["| command | vx (target) | vy (target) | yaw rate (target) | height (target) | foot lift | fell |", "|---|---|---|---|---|---|---|"]
     for name, r in result.items():
         lines.append(
             f"| {name} | {r['vx']:+.3f} ({r['target_vx']:+.2f}) | {r['vy']:+.3f} ({r['target_vy']:+.2f}) | "
-            f"{r['wz']:+.3f} ({r['target_wz']:+.2f}) | {r['h']:.3f} ({r['target_h']:.2f}) | {'yes' if r['fell'] else 'no'} |"
+            f"{r['wz']:+.3f} ({r['target_wz']:+.2f}) | {r['h']:.3f} ({r['target_h']:.2f}) | {r['foot_lift']:.3f} | {'yes' if r['fell'] else 'no'} |"
         )
     return "\n".join(lines)
 
