@@ -1,7 +1,8 @@
 """Learning curve of a run as a markdown table: ``python -m twist_lmo.curve <expid> [--every-min M] [--out PATH]``.
 
-Rows every M minutes of training wall clock from ``progress.csv`` (return, episode length, fall rate), with the
-suite passes from ``eval/history.csv`` (periodic evaluation during training) where one was taken.
+Rows every M minutes of training wall clock from ``progress.csv`` (return, episode length, fall rate and, for runs
+with the curriculum, the tracking ratios, assist and disturbance), with the suite passes from ``eval/history.csv``
+(periodic evaluation during training) where one was taken.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import sys
 from pathlib import Path
 
 from twist_lmo.runs import RunError, existing_run
+
+CURRICULUM_COLUMNS = ("tracking_lin", "tracking_yaw", "assist", "disturbance")
 
 
 def _rows(path: Path) -> list[dict]:
@@ -28,8 +31,9 @@ def curve_table(d: Path, every_min: float = 5.0) -> str:
     evals: dict[int, list[str]] = {}
     for r in _rows(d / "eval" / "history.csv"):
         evals.setdefault(int(r["iteration"]), []).append(f"{r['suite']} {r['passed']}/{r['total']}")
-    lines = ["| minutes | iteration | env steps | mean return | episode length (steps) | fell | suite passes (latest eval) |",
-             "|---|---|---|---|---|---|---|"]
+    extra = [c for c in CURRICULUM_COLUMNS if c in progress[0]]
+    lines = ["| minutes | iteration | env steps | mean return | episode length (steps) | fell | " + "".join(f"{c} | " for c in extra)
+             + "suite passes (latest eval) |", "|---|---|---|---|---|---|" + "---|" * len(extra) + "---|"]
     next_t, last_eval = 0.0, "—"
     for i, r in enumerate(progress):
         it = int(r["iteration"])
@@ -40,7 +44,8 @@ def curve_table(d: Path, every_min: float = 5.0) -> str:
             fell = r["fell"]
             fell = f"{float(fell):.2f}" if fell not in ("", None) else "—"
             lines.append(f"| {t:.1f} | {it} | {int(float(r['env_steps']))} | {float(r['mean_return']):.2f} | "
-                         f"{float(r['mean_episode_length']):.0f} | {fell} | {last_eval} |")
+                         f"{float(r['mean_episode_length']):.0f} | {fell} | " + "".join(f"{float(r[c]):.2f} | " for c in extra)
+                         + f"{last_eval} |")
             next_t = t + every_min
     return "\n".join(lines)
 
