@@ -44,6 +44,11 @@ def upright_assist_torque(rot: np.ndarray, ang_vel_body: np.ndarray, stiffness: 
     return stiffness * restoring - damping * w_world
 
 
+def fixed_curriculum(level: float) -> dict:
+    """An ``env.curriculum`` config that holds ``level`` (evaluation; runs saved before the curriculum existed)."""
+    return {"start": level, "promote": 1.0, "demote": 0.0, "step": 0.0, "max_falls": 1.0, "assist_until": 1.0}
+
+
 class Curriculum:
     """``level`` rises by ``step`` per iteration when the tracking score (mean of the planar and yaw ratios)
     reached ``promote`` and the robots fell at most ``max_falls`` times per episode length; it falls by ``step``
@@ -53,7 +58,7 @@ class Curriculum:
 
     def __init__(self, cfg: dict, episode_steps: int):
         # a run saved before the curriculum existed: no assist, level held (its evaluation and export do not use it)
-        c = cfg["env"].get("curriculum", {"start": 1.0, "promote": 1.0, "demote": 0.0, "step": 0.0, "max_falls": 1.0, "assist_until": 1.0})
+        c = cfg["env"].get("curriculum", fixed_curriculum(1.0))
         try:
             self.promote, self.demote, self.step, self.level, self.max_falls, self.assist_until = (
                 float(c[k]) for k in ("promote", "demote", "step", "start", "max_falls", "assist_until")

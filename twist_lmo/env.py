@@ -22,6 +22,7 @@ import numpy as np
 from twist_lmo.commands import CommandSampler, CommandSpec, shape_reference
 from twist_lmo.config import ConfigError, require_positive
 from twist_lmo.curriculum import MAX_LEVEL, Curriculum, upright_assist_torque
+from twist_lmo.deploy import control_targets
 from twist_lmo.footsteps import count_steps
 from twist_lmo.gait import GaitPrior, is_moving
 from twist_lmo.mdp import events as event_terms
@@ -213,7 +214,6 @@ class LmoEnv:
         self._assist_gains = (float(a["stiffness"]), float(a["damping"]))
         self._assisted = False
         self._assist_body = self.robot.torso_body_id  # measured: on the light pelvis the held torque oscillates
-        self._all_ids = np.arange(self.num_envs)
         self.set_curriculum_level(self.curriculum.level)
         self._frame_scale = pol.vector("scale")
         self._frame_clip = pol.vector("clip")
@@ -228,9 +228,15 @@ class LmoEnv:
         and push strength, upper-body amplitude and payload masses (of envs reset from now on) are level - 1 of
         their configured ranges (from 0)."""
         self.curriculum.level = float(np.clip(level, 0.0, MAX_LEVEL))
-        self.assist = self.curriculum.assist
-        self.disturbance = self.curriculum.disturbance
         self.upper_body.set_level(self.disturbance)
+
+    @property
+    def assist(self) -> float:
+        return self.curriculum.assist
+
+    @property
+    def disturbance(self) -> float:
+        return self.curriculum.disturbance
 
     def update_curriculum(self, progress: float = 0.0) -> float:
         """One training iteration ended (``progress``: share of the training budget spent): move the curriculum on
@@ -245,9 +251,7 @@ class LmoEnv:
 
     def set_wrench(self, ids: np.ndarray, body_id: int, wrench: np.ndarray) -> None:
         """External [force (3), torque (3)] on a body, world frame, held until changed."""
-        xfrc = self._xfrc[ids]
-        xfrc[:, body_id] = wrench
-        self._xfrc[ids] = xfrc
+        self._xfrc[ids, body_id] = wrench  # a view of the batch's xfrc_applied
 
     def reset(self, ids: np.ndarray | None = None) -> dict:
         ids = np.arange(self.num_envs) if ids is None else np.asarray(ids, np.int64)
@@ -321,8 +325,10 @@ class LmoEnv:
         # the prior follows the command the policy observed (an external command set since then takes effect next step)
         observed = self.state
         self.gait_envelope = self.gait_prior.envelope(self.gait_envelope, is_moving(observed.command, observed.reference), self.dt)
-        leg = r.default_joint_pos[r.leg_idx] + self.gait_prior.leg_offsets(self.gait_phase, self.gait_envelope) + self.action_scale * applied
-        ctrl[:, r.actuator_ids[r.leg_idx]] = np.clip(leg, r.joint_range[r.leg_idx, 0], r.joint_range[r.leg_idx, 1])
+        prior = self.gait_prior.leg_offsets(self.gait_phase, self.gait_envelope)
+        ctrl[:, r.actuator_ids[r.leg_idx]] = control_targets(
+            applied, prior, r.default_joint_pos[r.leg_idx], self.action_scale, self.action_clip, r.joint_range[r.leg_idx]
+        )
         ctrl[:, r.actuator_ids[r.upper_idx]] = self.upper_body.step(self.dt)
         self._apply_pushes()
         self._apply_assist()
@@ -364,10 +370,9 @@ class LmoEnv:
         on = self.assist > 0.0 and self._assist_gains[0] > 0.0
         if not (on or self._assisted):
             return
-        s, body = self.state, self._assist_body  # (evaluation never assists: its torso wrenches stay untouched)
-        xfrc = self._xfrc[self._all_ids]
-        xfrc[:, body, 3:6] = self.assist * upright_assist_torque(s.base_rot, s.base_ang_vel, *self._assist_gains) if on else 0.0
-        self._xfrc[self._all_ids] = xfrc
+        s = self.state  # (evaluation never assists: its torso wrenches stay untouched)
+        torque = self.assist * upright_assist_torque(s.base_rot, s.base_ang_vel, *self._assist_gains) if on else 0.0
+        self._xfrc[:, self._assist_body, 3:6] = torque
         self._assisted = on
 
     def _apply_pushes(self) -> None:

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from twist_lmo.config import ConfigError
-from twist_lmo.curriculum import MAX_LEVEL
+from twist_lmo.curriculum import MAX_LEVEL, fixed_curriculum
 from twist_lmo.env import LmoEnv, command_spec
 from twist_lmo.policy import TrainedActor, load_actor
 from twist_lmo.runs import RunError, write_text
@@ -35,7 +35,7 @@ def evaluation_config(cfg: dict, num_envs: int, episode_s: float) -> dict:
     e = c["env"]
     e["num_envs"] = num_envs
     e["episode_length_s"] = float(episode_s)
-    e["curriculum"] = {"start": MAX_LEVEL, "promote": 1.0, "demote": 0.0, "step": 0.0, "max_falls": 1.0, "assist_until": 1.0}  # no assist (disturbances off below)
+    e["curriculum"] = fixed_curriculum(MAX_LEVEL)  # no assist (the disturbances are off below)
     e["push"]["enabled"] = False
     e["commands"]["sampler"]["speed_scale"] = [1.0, 1.0]  # cruise speeds, as deployed
     for term in e["randomization"].values():

@@ -370,12 +370,12 @@ def record_rollout(actor: TrainedActor, steps: int, envs: int, seed: int = 7) ->
 
 
 def eager_targets(actions: np.ndarray, meta: dict) -> np.ndarray:
-    """The training policy's targets from its actions, in float64 (the formula of control.target)."""
+    """The training policy's targets from its actions, in float64: control.target without the gait prior, as the
+    model files compute them."""
     r, c = meta["robot"], meta["control"]
     leg = [r["joint_names"].index(n) for n in r["action_joint_names"]]
     rng = np.asarray(r["joint_range"])[leg]
-    a = np.clip(actions, -c["action_clip"], c["action_clip"])
-    return np.clip(np.asarray(r["default_joint_pos"])[leg] + c["action_scale"] * a, rng[:, 0], rng[:, 1])
+    return deploy.control_targets(actions, 0.0, np.asarray(r["default_joint_pos"])[leg], c["action_scale"], c["action_clip"], rng)
 
 
 def replay(step_fn, rec: dict, use_priv: bool, state_size: int) -> tuple[np.ndarray, np.ndarray]:

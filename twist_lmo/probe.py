@@ -13,6 +13,7 @@ import sys
 
 import numpy as np
 
+from twist_lmo.commands import primitive_command
 from twist_lmo.config import ConfigError
 from twist_lmo.env import LmoEnv
 from twist_lmo.eval import evaluation_config, load_target
@@ -21,17 +22,12 @@ from twist_lmo.runs import RunError
 RAMP_S = 1.5  # the reference reaches cruise speed within this; velocities are averaged after it
 
 
-def probe_commands(stand: float, squat: float) -> dict[str, list[float]]:
-    return {
-        "stand": [0, 0, 0, stand],
-        "forward": [1, 0, 0, stand],
-        "backward": [-1, 0, 0, stand],
-        "left": [0, 1, 0, stand],
-        "right": [0, -1, 0, stand],
-        "turn_left": [0, 0, 1, stand],
-        "turn_right": [0, 0, -1, stand],
-        "squat": [0, 0, 0, squat],
-    }
+# name -> (primitive, sign): each held command is the one a planner sends for that primitive
+PROBES = {
+    "stand": ("stabilize", 1), "forward": ("approach", 1), "backward": ("approach", -1), "left": ("sidestep_align", 1),
+    "right": ("sidestep_align", -1), "turn_left": ("turn_to_target", 1), "turn_right": ("turn_to_target", -1),
+    "squat": ("squat_place", 1),
+}
 
 
 def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None) -> dict[str, dict[str, float]]:
@@ -40,8 +36,7 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
     env = LmoEnv(evaluation_config(cfg, 8, hold_s + 1.0), seed=2000, threads=threads)
     env.schema.check_compatible(policy.schema, policy.obs_groups, what="policy")
     spec = env.command_spec
-    commands = probe_commands(spec.stand_height, spec.height_range[0])
-    u = np.array(list(commands.values()), float)
+    u = np.array([primitive_command(prim, spec, sign) for prim, sign in PROBES.values()])
     ids = np.arange(len(u))
     obs = env.reset()
     env.commands.set_external(ids, u)
@@ -69,7 +64,7 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
             "target_h": u[i, 3], "h": float(env.state.base_pos[i, 2]),
             "foot_lift": float(lift[i]), "fell": float(fell[i]),
         }
-        for i, name in enumerate(commands)
+        for i, name in enumerate(PROBES)
     }
 
 
