@@ -12,6 +12,9 @@ env:
   gait_prior:                       # clock-driven swing added to the leg targets while moving (twist_lmo/gait.py)
     amplitude: 0.35                 # rad of hip pitch at mid-swing (knee 2x, ankle -1x): about 7 cm of foot lift
     ramp_s: 0.2                     # the swing fades in and out over this when moving starts or stops
+    squat:                          # squat posture from the reference height: hip-over-ankle = L cos(a0 + a),
+      leg_length: 0.632             #   L, m   (fitted to assets/g1_23dof.xml's kinematics, tests/test_gait.py)
+      base_flexion: 0.15            #   a0, rad
   short_history_length: 0           # past policy frames kept by the env (0 = current frame only)
   soft_joint_limit: 0.95            # fraction of the joint range beyond which joint_pos_limits penalises
   init_joint_noise: 0.05            # rad, uniform, legs only
@@ -22,7 +25,7 @@ env:
     demote: 0.3                     # tracking score >= promote and falls <= max_falls: level + step
     max_falls: 0.2                  # score < demote or more falls than this per robot per episode: level - step
     step: 0.02
-    assist_until: 0.5               # share of the training budget by which the assist is gone regardless (level >= 1)
+    assist_until: 0.4               # share of the training budget by which the assist is gone regardless (level >= 1)
   assist:                           # upright assist at assist 1: roll/pitch spring-damper torque on the torso, from the
     stiffness: 300.0                #   pelvis orientation (N m/rad; the toppling stiffness m g h = 33 x 9.81 x 0.7 = 227)
     damping: 30.0                   # N m s/rad. Measured: with it, the gait prior alone steps for 5 s without a fall
@@ -32,6 +35,7 @@ env:
     max_accel: [0.6, 0.6, 0.8]      # reference rate limits: m/s^2, m/s^2, rad/s^2
     height_range: [0.62, 0.78]      # squat .. stand pelvis height, m
     height_rate: 0.15               # m/s
+    goal_leash: {position: 0.5, heading: 0.5}   # m, rad: the most the integrated goals lead the robot
     sampler:
       segment_s: [1.5, 5.0]
       stand_p: 0.15
@@ -45,6 +49,7 @@ env:
     policy:                         # deployable: what the robot itself measures and is told
       command: {}
       reference: {}
+      heading_error: {noise: 0.02}
       gait_clock: {}
       base_ang_vel: {scale: 0.25, noise: 0.2}
       projected_gravity: {noise: 0.05}
@@ -53,6 +58,7 @@ env:
       last_action: {}
     privileged:                     # teacher and critic only
       base_lin_vel: {scale: 2.0}
+      position_error: {scale: 2.0}
       base_height: {}
       foot_contact_forces: {scale: 0.005}
       foot_heights: {scale: 10.0}
@@ -65,7 +71,9 @@ env:
   rewards:                          # weight x term x dt, summed; one line per term
     track_lin_vel_xy_exp: {weight: 2.0, sigma: 0.5}
     track_ang_vel_z_exp: {weight: 1.5, sigma: 0.5}
-    track_height_exp: {weight: 1.0, sigma: 0.15}
+    track_height_exp: {weight: 1.5, sigma: 0.06}
+    track_heading_exp: {weight: 1.0, sigma: 0.3}
+    track_position_exp: {weight: 1.0, sigma: 0.3}
     lin_vel_z_l2: {weight: -1.0}
     ang_vel_xy_l2: {weight: -0.05}
     flat_orientation_l2: {weight: -5.0}

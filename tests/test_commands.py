@@ -88,3 +88,31 @@ def test_sampler_produces_start_hold_stop_stand_and_squat(cfg, spec):
     starts = (~moving[:-1] & moving[1:]).sum()
     stops = (moving[:-1] & ~moving[1:]).sum()
     assert starts > 100 and stops > 100
+
+
+def test_heading_goal_integrates_the_yaw_rate_and_stays_on_its_leash(spec):
+    from twist_lmo.commands import advance_heading_goal
+
+    goal, yaw = np.zeros(2), np.zeros(2)
+    for _ in range(10):  # robot 0 turns with the reference, robot 1 stays put
+        goal, err = advance_heading_goal(goal, yaw, np.full(2, 0.3), spec)
+        yaw = yaw + np.array([0.3 * spec.dt, 0.0])
+    assert err[1] == pytest.approx(10 * 0.3 * spec.dt)
+    for _ in range(200):
+        goal, err = advance_heading_goal(goal, yaw, np.full(2, 0.3), spec)
+        yaw = yaw + np.array([0.3 * spec.dt, 0.0])
+    assert err[1] == pytest.approx(spec.goal_leash[1])  # the lagging robot's goal leads by the leash only
+    assert abs(err[0]) < 1e-9 + 0.3 * spec.dt
+    _, err = advance_heading_goal(np.array([3.1]), np.array([-3.1]), np.zeros(1), spec)
+    assert err[0] == pytest.approx(6.2 - 2 * np.pi)  # across the +-pi seam: the short way round
+
+
+def test_position_goal_follows_the_heading_goal_and_is_leashed(spec):
+    from twist_lmo.commands import advance_position_goal
+
+    goal, xy = np.zeros((1, 2)), np.zeros((1, 2))
+    goal, err = advance_position_goal(goal, xy, np.array([np.pi / 2]), np.array([[0.3, 0.0]]), spec)
+    np.testing.assert_allclose(err, [[0.0, 0.3 * spec.dt]], atol=1e-12)  # forward at heading 90 deg is +y
+    for _ in range(500):
+        goal, err = advance_position_goal(goal, xy, np.zeros(1), np.array([[0.3, 0.0]]), spec)
+    assert np.linalg.norm(err) == pytest.approx(spec.goal_leash[0])

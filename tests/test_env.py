@@ -68,7 +68,7 @@ def test_schema_sizes_and_history_order(history):
                               "env.randomization.sensor_lag.enabled=false"])
     env = LmoEnv(cfg, num_envs=2)
     pol = env.schema["policy"]
-    assert pol.frame_size == 4 + 4 + 2 + 3 + 3 + 23 + 23 + 12
+    assert pol.frame_size == 4 + 4 + 1 + 2 + 3 + 3 + 23 + 23 + 12
     obs = env.reset()
     assert obs["policy"].shape == (2, pol.frame_size * (history + 1))
     assert obs["privileged"].shape == (2, env.schema["privileged"].size)

@@ -184,15 +184,15 @@ def test_refuses_missing_and_extra_metadata(copy_of):
 def test_refuses_other_format_version_and_inconsistent_sizes(copy_of):
     d = copy_of()
     _edit_meta(d, lambda m: m.update(format_version=99))
-    with pytest.raises(DeployError, match="format_version 99 is not the supported 2"):
+    with pytest.raises(DeployError, match=r"format_version 99 is not one this version reads \(2, 3\)"):
         load_policy(d)
     d = copy_of("teacher_mlp")
-    _edit_meta(d, lambda m: m["observation"].update(frame_size=75))
-    with pytest.raises(DeployError, match="terms add up to 74 values but 'observation.frame_size' is 75"):
+    _edit_meta(d, lambda m: m["observation"].update(frame_size=76))
+    with pytest.raises(DeployError, match="terms add up to 75 values but 'observation.frame_size' is 76"):
         load_policy(d)
 
     def grow(m):  # a consistent but wrong metadata: one more joint velocity than the model takes
-        m["observation"]["terms"][6]["size"] += 1
+        m["observation"]["terms"][7]["size"] += 1
         m["observation"]["frame_size"] += 1
         m["model"]["inputs"][0]["shape"][-1] += 1
 
@@ -219,18 +219,18 @@ def test_refuses_tampered_model_file(copy_of, name):
 
 def test_refuses_wrong_frame_state_and_privileged(exports):
     s = load_policy(exports["student_history"][0])
-    msg = r"frame must have shape \(batch, 74\), got \(1, 73\); the frame is \[command\(4\), reference\(4\)"
+    msg = r"frame must have shape \(batch, 75\), got \(1, 74\); the frame is \[command\(4\), reference\(4\)"
     with pytest.raises(DeployError, match=msg):
-        s(np.zeros((1, 73)), s.initial_state(1))
-    with pytest.raises(DeployError, match=r"state must have shape \(batch, 371\), got \(1, 1\)"):
-        s(np.zeros((1, 74)), np.zeros((1, 1)))
+        s(np.zeros((1, 74)), s.initial_state(1))
+    with pytest.raises(DeployError, match=r"state must have shape \(batch, 376\), got \(1, 1\)"):
+        s(np.zeros((1, 75)), np.zeros((1, 1)))
     with pytest.raises(DeployError, match="state has batch 2, the frame has 1"):
-        s(np.zeros((1, 74)), s.initial_state(2))
+        s(np.zeros((1, 75)), s.initial_state(2))
     with pytest.raises(DeployError, match="takes no privileged observation"):
-        s(np.zeros((1, 74)), s.initial_state(1), np.zeros((1, 19)))
+        s(np.zeros((1, 75)), s.initial_state(1), np.zeros((1, 21)))
     t = load_policy(exports["teacher_mlp"][0], "torchscript")
-    with pytest.raises(DeployError, match=r"teacher policy: it needs the privileged observation \(19 raw values\)"):
-        t(np.zeros((1, 74)), t.initial_state(1))
+    with pytest.raises(DeployError, match=r"teacher policy: it needs the privileged observation \(21 raw values\)"):
+        t(np.zeros((1, 75)), t.initial_state(1))
     with pytest.raises(DeployError, match="unknown backend 'tflite'"):
         load_policy(exports["teacher_mlp"][0], "tflite")
 
@@ -271,7 +271,7 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
     for k in range(150):
         s = env.state
         priv = np.concatenate([obs_terms.TERMS[t.name][0](s) for t in priv_terms], axis=1) if ctl.policy.needs_privileged else None
-        targets = ctl.step(s.command, s.base_ang_vel, s.projected_gravity, s.joint_pos, s.joint_vel, priv)
+        targets = ctl.step(s.command, s.base_ang_vel, s.projected_gravity, s.joint_pos, s.joint_vel, priv, yaw=s.yaw)
         assert np.abs(ctl.frame - env.raw_frame(s)).max() < 1e-12
         assert targets.shape == (2, 12)
         _, _, dones, _ = env.step(ctl.last_action)
@@ -289,9 +289,11 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
     one = LmoController.load(d)
     s = env.state
     meas = (s.base_ang_vel[0], s.projected_gravity[0], s.joint_pos[0], s.joint_vel[0], None if priv is None else priv[0])
-    assert one.step(s.command[0], *meas).shape == (12,)
+    assert one.step(s.command[0], *meas, yaw=s.yaw[0]).shape == (12,)
     with pytest.raises(ValueError, match="command flags must be -1, 0 or 1"):
-        one.step([0.5, 0, 0, 0.78], *meas)
+        one.step([0.5, 0, 0, 0.78], *meas, yaw=s.yaw[0])
+    with pytest.raises(DeployError, match="pass yaw="):
+        one.step(s.command[0], *meas)
 
 
 @pytest.mark.parametrize("kind", ["student_history", "student_gru", "teacher_mlp"])

@@ -58,3 +58,39 @@ def test_bad_prior_config_names_the_key():
     cfg["env"]["gait_prior"]["amplitude"] = 2.0
     with pytest.raises(ConfigError, match="env.gait_prior.amplitude"):
         GaitPrior.from_cfg(cfg)
+    cfg = load_config("env")
+    cfg["env"]["gait_prior"]["squat"]["leg_length"] = 0.05
+    with pytest.raises(ConfigError, match="env.gait_prior.squat.leg_length"):
+        GaitPrior.from_cfg(cfg)
+
+
+def test_squat_posture_drops_the_hips_by_the_asked_distance_in_the_model():
+    """The fitted leg geometry (cfg/env.yaml) against the model's own kinematics: with the torso leaning by
+    SQUAT_LEAN x flexion the soles stay flat and the hips drop by the asked distance."""
+    import mujoco
+
+    from twist_lmo.gait import SQUAT_LEAN
+    from twist_lmo.robot import Robot
+
+    g = GaitPrior.from_cfg(load_config("env"))
+    r = Robot.load(load_config("env")["env"]["mjcf"])
+    data = mujoco.MjData(r.model)
+    ankle, hip = r.model.body("left_ankle_roll_link").id, r.model.joint("left_hip_pitch_joint").id
+
+    def hip_over_ankle(drop: float) -> tuple[float, float]:
+        data.qpos[:] = r.default_qpos
+        data.qpos[r.qpos_adr[r.leg_idx]] += g.leg_offsets(np.zeros(1), np.zeros(1), np.array([drop]))[0]
+        lean = SQUAT_LEAN * g.squat_flexion(np.array([drop]))[0]
+        data.qpos[3:7] = [np.cos(lean / 2), 0.0, np.sin(lean / 2), 0.0]
+        mujoco.mj_kinematics(r.model, data)
+        mujoco.mj_comPos(r.model, data)
+        return data.xanchor[hip, 2] - data.xpos[ankle, 2], data.xmat[ankle].reshape(3, 3)[2, 2]
+
+    stand, _ = hip_over_ankle(0.0)
+    for drop in (0.04, 0.10, 0.16, 0.25):
+        height, sole_up = hip_over_ankle(drop)
+        assert stand - height == pytest.approx(drop, abs=0.002)
+        assert sole_up > 0.9999  # flat
+    off = g.leg_offsets(np.zeros(2), np.zeros(2), np.array([0.16, -0.1]))
+    np.testing.assert_allclose(off[:, :6], off[:, 6:])  # both legs alike
+    np.testing.assert_allclose(off[1], 0.0, atol=1e-12)  # above the stand height: no posture

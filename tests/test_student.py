@@ -244,7 +244,7 @@ def test_missing_teacher_or_checkpoint_is_a_clear_error(logs, capsys):
     "overrides,message",
     [
         (["env.action_scale=0.5"], "action set: env.action_scale is 0.5 here, 0.25 in the teacher"),
-        (["env.observations.policy.joint_vel.scale=0.1"], "policy-group terms: term 6 ('joint_vel'): scale 0.1 here vs 0.05 in the teacher"),
+        (["env.observations.policy.joint_vel.scale=0.1"], "policy-group terms: term 7 ('joint_vel'): scale 0.1 here vs 0.05 in the teacher"),
         (["env.decimation=2"], "control rate: env.decimation is 2 here, 4 in the teacher"),
         (["train.runner.obs_groups.actor=[policy, privileged]"], "may observe only ['policy']"),
     ],

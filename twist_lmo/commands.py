@@ -9,6 +9,11 @@ Reference shaping (docs/commands.md) turns flags into a target motion with a rat
 so the reference is continuous when a flag switches, changes by at most accel_i * dt per control step, has the
 flag's sign once the ramp settles, and is exactly zero (not asymptotically) within ceil(cruise / (accel dt)) steps
 after a stop. Deployment runs the same function (it is part of the exported controller state).
+
+The reference also integrates into a goal: the heading goal (the yaw the robot should face, ``advance_heading_goal``)
+and, in training, the position goal (``advance_position_goal``), each held on a leash around the robot so a lagging
+robot is pulled back toward the commanded motion rather than toward a goal it can never reach. The heading error is
+deployable (the IMU measures yaw); the position error is privileged.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ class CommandSpec:
     height_range: tuple[float, float]  # (squat height, stand height), pelvis height in m
     height_rate: float  # m/s
     dt: float  # control period
+    goal_leash: tuple[float, float] = (0.5, 0.5)  # (position m, heading rad): the most a goal leads the robot
 
     @classmethod
     def from_cfg(cls, cfg: dict, dt: float) -> "CommandSpec":
@@ -45,7 +51,20 @@ class CommandSpec:
         lo, hi = require_range(cfg, "env.commands.height_range", 0.2, 1.2)
         if hi - lo < 1e-3:
             raise ConfigError("config key 'env.commands.height_range' must span a squat below the stand height")
-        return cls(np.array(c["cruise_speed"], float), np.array(c["max_accel"], float), (lo, hi), float(c["height_rate"]), dt)
+        leash = c.get("goal_leash", {"position": 0.5, "heading": 0.5})  # runs saved before the goals had this default
+        if not isinstance(leash, dict) or any(not isinstance(leash.get(k), (int, float)) or leash[k] <= 0 for k in ("position", "heading")):
+            raise ConfigError(f"config key 'env.commands.goal_leash' must be {{position: m > 0, heading: rad > 0}}, got {leash!r}")
+        return cls(np.array(c["cruise_speed"], float), np.array(c["max_accel"], float), (lo, hi), float(c["height_rate"]), dt,
+                   (float(leash["position"]), float(leash["heading"])))
+
+    @classmethod
+    def from_dict(cls, d: dict, dt: float | None = None) -> "CommandSpec":
+        """What ``to_dict`` wrote (export metadata); ``dt`` where the dict has none. Raises KeyError, TypeError,
+        ValueError on a malformed dict."""
+        leash = d.get("goal_leash", [0.5, 0.5])
+        return cls(np.asarray(d["cruise_speed"], float), np.asarray(d["max_accel"], float),
+                   (float(d["height_range"][0]), float(d["height_range"][1])), float(d["height_rate"]),
+                   float(d.get("dt", dt) if dt is not None else d["dt"]), (float(leash[0]), float(leash[1])))
 
     @property
     def stand_height(self) -> float:
@@ -60,6 +79,7 @@ class CommandSpec:
             "height_rate": self.height_rate,
             "dt": self.dt,
             "shaping": "rate_limited_ramp",
+            "goal_leash": list(self.goal_leash),
         }
 
     def validate(self, u: np.ndarray) -> None:
@@ -87,6 +107,35 @@ def shape_reference(ref: np.ndarray, u: np.ndarray, spec: CommandSpec, speed_sca
     step[:3] = spec.accel * spec.dt
     step[3] = spec.height_rate * spec.dt
     return ref + np.minimum(np.maximum(target - ref, -step), step)  # np.clip costs more on these small arrays
+
+
+def wrap_angle(x: np.ndarray) -> np.ndarray:
+    return np.mod(x + np.pi, 2 * np.pi) - np.pi
+
+
+def advance_heading_goal(goal: np.ndarray, yaw: np.ndarray, yaw_rate: np.ndarray, spec: CommandSpec) -> tuple[np.ndarray, np.ndarray]:
+    """One control step of the heading goal (N,): integrate the reference yaw rate, then keep the goal within the
+    heading leash of the measured yaw. Returns (goal, error = goal - yaw wrapped to (-pi, pi])."""
+    error = np.clip(wrap_angle(goal + yaw_rate * spec.dt - yaw), -spec.goal_leash[1], spec.goal_leash[1])
+    return yaw + error, error
+
+
+def advance_position_goal(goal: np.ndarray, xy: np.ndarray, heading: np.ndarray, velocity: np.ndarray, spec: CommandSpec) -> tuple[np.ndarray, np.ndarray]:
+    """One control step of the world position goal (N,2): integrate the reference velocity (N,2, heading frame)
+    turned by the heading goal (N,), then keep the goal within the position leash of the robot ``xy``.
+    Returns (goal, error = goal - xy in the world frame)."""
+    c, s = np.cos(heading), np.sin(heading)
+    step = np.stack([c * velocity[:, 0] - s * velocity[:, 1], s * velocity[:, 0] + c * velocity[:, 1]], axis=1) * spec.dt
+    error = goal + step - xy
+    norm = np.linalg.norm(error, axis=1, keepdims=True)
+    error *= np.minimum(1.0, spec.goal_leash[0] / np.maximum(norm, 1e-12))
+    return xy + error, error
+
+
+def to_heading_frame(v: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """World-frame planar vectors (N,2) in the heading frame of yaw (N,)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]], axis=1)
 
 
 def primitive_command(name: str, spec: CommandSpec, sign: int = 1, height: float | None = None) -> np.ndarray:

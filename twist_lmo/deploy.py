@@ -32,10 +32,11 @@ from typing import Sequence
 
 import numpy as np
 
-from twist_lmo.commands import CommandSpec, shape_reference
+from twist_lmo.commands import CommandSpec, advance_heading_goal, shape_reference
 from twist_lmo.gait import GaitPrior, is_moving
 
-FORMAT_VERSION = 2  # 2: control.gait_prior
+FORMAT_VERSION = 3  # 2: control.gait_prior; 3: commands.goal_leash, the squat posture in control.gait_prior
+READABLE_VERSIONS = (2, 3)  # a version-2 export has no heading goal and no squat posture, and runs as trained
 BACKENDS = {"onnx": "policy.onnx", "torchscript": "policy.pt"}
 BACKEND_ALIASES = {"jit": "torchscript", "pt": "torchscript", "ort": "onnx"}
 
@@ -53,7 +54,7 @@ METADATA_KEYS: dict[str, tuple[str, ...]] = {
         "class_name", "recurrent", "rnn_type", "rnn_hidden_dim", "rnn_num_layers", "obs_normalization",
         "network_input_size", "inputs", "outputs", "onnx_opset",
     ),
-    "commands": ("flags", "cruise_speed", "max_accel", "height_range", "height_rate", "dt", "shaping"),
+    "commands": ("flags", "cruise_speed", "max_accel", "height_range", "height_rate", "dt", "shaping", "goal_leash"),
     "training": ("expid", "iteration", "checkpoint", "git_commit", "exported_at", "config"),
     "versions": ("python", "numpy", "torch", "onnx", "onnxruntime", "mujoco", "rsl_rl"),
     "files": tuple(BACKENDS.values()),
@@ -63,7 +64,7 @@ FILE_KEYS = ("sha256", "bytes")
 LAYOUT_KEYS = ("name", "offset", "shape", "meaning")
 
 # The policy-frame terms LmoController can build from one tick of measurements.
-CONTROLLER_TERMS = ("command", "reference", "gait_clock", "base_ang_vel", "projected_gravity", "joint_pos_rel", "joint_vel", "last_action")
+CONTROLLER_TERMS = ("command", "reference", "heading_error", "gait_clock", "base_ang_vel", "projected_gravity", "joint_pos_rel", "joint_vel", "last_action")
 
 
 class DeployError(ValueError):
@@ -94,9 +95,11 @@ def _check_keys(d, keys: Sequence[str], where: str, path: Path) -> None:
 def check_metadata(meta: dict, path: Path = Path("policy.json")) -> None:
     """Refuse missing or extra keys, a foreign format version and inconsistent sizes; messages name the key."""
     _check_keys(meta, METADATA_KEYS[""], "<top level>", path)
-    if meta["format_version"] != FORMAT_VERSION:
-        raise DeployError(f"{path}: format_version {meta['format_version']!r} is not the supported {FORMAT_VERSION}")
+    if meta["format_version"] not in READABLE_VERSIONS:
+        raise DeployError(f"{path}: format_version {meta['format_version']!r} is not one this version reads {READABLE_VERSIONS}")
     for section, keys in METADATA_KEYS.items():
+        if section == "commands" and meta["format_version"] == 2:
+            keys = tuple(k for k in keys if k != "goal_leash")
         if section:
             _check_keys(meta[section], keys, section, path)
     obs, robot, state = meta["observation"], meta["robot"], meta["state"]
@@ -171,13 +174,7 @@ def command_spec_from_dict(d: dict) -> CommandSpec:
     """The CommandSpec that CommandSpec.to_dict() wrote (metadata 'commands')."""
     if d.get("shaping") != "rate_limited_ramp":
         raise DeployError(f"policy.json: command shaping {d.get('shaping')!r} is not supported (only 'rate_limited_ramp')")
-    return CommandSpec(
-        np.asarray(d["cruise_speed"], float),
-        np.asarray(d["max_accel"], float),
-        tuple(map(float, d["height_range"])),
-        float(d["height_rate"]),
-        float(d["dt"]),
-    )
+    return CommandSpec.from_dict(d)
 
 
 def joint_index(policy_names: Sequence[str], robot_names: Sequence[str], what: str = "policy") -> np.ndarray:
@@ -383,20 +380,22 @@ def load_policy(
 class LmoController:
     """The exported step plus the frame it needs, built from one tick of measurements, in the trained order.
 
-    Per tick (every ``dt`` seconds) call ``step(u, gyro, projected_gravity, joint_pos, joint_vel)``:
+    Per tick (every ``dt`` seconds) call ``step(u, gyro, projected_gravity, joint_pos, joint_vel, yaw=...)``:
 
     - ``u`` (4,): the LMO command [s_x, s_y, s_psi, h*] (flags in {-1,0,1}, h* in the command height range);
     - ``gyro`` (3,): pelvis angular velocity, body frame, rad/s;
     - ``projected_gravity`` (3,): the unit gravity vector in the pelvis frame;
     - ``joint_pos``, ``joint_vel`` (J,): all joints, in ``robot_joint_names`` order if given, else the policy's order
       (``meta['robot']['joint_names']``);
-    - ``privileged`` (P,): teachers only.
+    - ``privileged`` (P,): teachers only;
+    - ``yaw``: the pelvis heading (rad, from the IMU orientation), needed by policies that observe ``heading_error``.
 
     Returns the leg joint position targets (``action_joint_names`` order; ``action_index`` maps them into the
     robot's joint list). The reference shaping (commands.shape_reference), the gait clock, the gait prior's envelope
-    (gait.py) and the last action are kept here, as in training: on the first tick after ``reset`` the reference is at
-    rest at the stand height, the gait phase and envelope are 0; each later tick advances the phase by dt / gait
-    period and shapes the reference toward u. Targets are control.target: the graph's action plus the gait prior.
+    (gait.py), the heading goal and the last action are kept here, as in training: on the first tick after ``reset``
+    the reference is at rest at the stand height, the gait phase and envelope are 0 and the heading goal is the
+    measured yaw; each later tick advances the phase by dt / gait period, the heading goal by the reference yaw rate
+    (commands.advance_heading_goal) and shapes the reference toward u. Targets are control.target: the graph's action plus the gait prior.
     Inputs may also be batched: (B, ...) with ``batch=B``.
     """
 
@@ -422,7 +421,7 @@ class LmoController:
         self.action_index = joint_index(self.action_joint_names, names, "policy's action")
         self.num_robot_joints = len(names)
         sizes = {
-            "command": 4, "reference": 4, "gait_clock": 2, "base_ang_vel": 3, "projected_gravity": 3,
+            "command": 4, "reference": 4, "heading_error": 1, "gait_clock": 2, "base_ang_vel": 3, "projected_gravity": 3,
             "joint_pos_rel": len(self.joint_names), "joint_vel": len(self.joint_names), "last_action": len(self.action_joint_names),
         }
         self.terms = [(t["name"], int(t["size"])) for t in obs["terms"]]
@@ -434,9 +433,11 @@ class LmoController:
                 )
             if sizes[name] != size:
                 raise DeployError(f"policy.json: term '{name}' has size {size}, LmoController builds {sizes[name]}")
+        self.needs_yaw = "heading_error" in dict(self.terms)
         self.batch = int(batch)
         self.state = step.initial_state(self.batch)
         self.reference = np.zeros((self.batch, 4))
+        self.heading_goal = np.zeros(self.batch)
         self.phase = np.zeros(self.batch)
         self.envelope = np.zeros(self.batch)
         self.last_action = np.zeros((self.batch, len(self.action_joint_names)))
@@ -477,7 +478,7 @@ class LmoController:
             raise DeployError(f"{what} must have shape ({size},) or ({self.batch}, {size}), got {x.shape}")
         return x2
 
-    def step(self, u, gyro, projected_gravity, joint_pos, joint_vel, privileged=None) -> np.ndarray:
+    def step(self, u, gyro, projected_gravity, joint_pos, joint_vel, privileged=None, yaw=None) -> np.ndarray:
         single = np.ndim(u) == 1
         u = self._rows(u, 4, "u")
         self.spec.validate(u)
@@ -485,6 +486,15 @@ class LmoController:
         grav = self._rows(projected_gravity, 3, "projected_gravity")
         q = self._rows(joint_pos, self.num_robot_joints, "joint_pos")[:, self.obs_index]
         qd = self._rows(joint_vel, self.num_robot_joints, "joint_vel")[:, self.obs_index]
+        if self.needs_yaw:
+            if yaw is None:
+                raise DeployError("this policy observes 'heading_error': pass yaw= (the pelvis heading from the IMU, rad)")
+            yaw = np.asarray(yaw, float).reshape(-1)
+            if yaw.shape != (self.batch,):
+                raise DeployError(f"yaw must be a number or have shape ({self.batch},), got {np.shape(yaw)}")
+            self.heading_goal[self.first] = yaw[self.first]
+            _, heading_error = advance_heading_goal(self.heading_goal, yaw, np.where(self.first, 0.0, self.reference[:, 2]), self.spec)
+            self.heading_goal = yaw + heading_error  # (the goal integrates the reference of the previous tick, as in training)
         later = ~self.first
         if later.any():
             self.phase[later] = np.mod(self.phase[later] + self.dt / self.gait_period, 1.0)
@@ -494,6 +504,7 @@ class LmoController:
         parts = {
             "command": u,
             "reference": self.reference,
+            "heading_error": (self.heading_goal - yaw)[:, None] if self.needs_yaw else None,
             "gait_clock": np.stack([np.sin(angle), np.cos(angle)], axis=1),
             "base_ang_vel": gyro,
             "projected_gravity": grav,
@@ -506,8 +517,9 @@ class LmoController:
         self.envelope = self.gait_prior.envelope(self.envelope, is_moving(u, self.reference), self.dt)
         targets, action, self.state = self.policy(self.frame, self.state, priv)
         self.last_action = action.astype(np.float64)
-        if self.gait_prior.amplitude > 0:
-            targets = control_targets(action, self.gait_prior.leg_offsets(self.phase, self.envelope), self.default_leg,
+        if self.gait_prior.active:
+            prior = self.gait_prior.leg_offsets(self.phase, self.envelope, self.spec.stand_height - self.reference[:, 3])
+            targets = control_targets(action, prior, self.default_leg,
                                       self.action_scale, self.action_clip, self.leg_range)
         return targets[0] if single else targets
 

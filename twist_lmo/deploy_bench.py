@@ -107,7 +107,7 @@ def bench_policy(exported_dir: str | Path, calls: int = 5000, warmup: int = 500)
     u = np.array([1.0, 0.0, 0.0, meta["commands"]["height_range"][1]])
     gyro, grav = np.zeros(3), np.array([0.0, 0.0, -1.0])
     q, qd = np.asarray(meta["robot"]["default_joint_pos"]), np.zeros(nj)
-    result["controller_tick"] = _time(lambda: ctl.step(u, gyro, grav, q, qd, None if priv is None else priv[0]), calls // 2, warmup)
+    result["controller_tick"] = _time(lambda: ctl.step(u, gyro, grav, q, qd, None if priv is None else priv[0], yaw=0.0), calls // 2, warmup)
 
     o = result["onnx_step"]
     result["targets"] = {"onnx_median_ms": ORT_MEDIAN_MS, "onnx_p99_ms": ORT_P99_MS}

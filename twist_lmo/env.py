@@ -19,7 +19,7 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
-from twist_lmo.commands import CommandSampler, CommandSpec, shape_reference
+from twist_lmo.commands import CommandSampler, CommandSpec, advance_heading_goal, advance_position_goal, shape_reference, to_heading_frame, wrap_angle
 from twist_lmo.config import ConfigError, require_positive
 from twist_lmo.curriculum import MAX_LEVEL, Curriculum, upright_assist_torque
 from twist_lmo.deploy import control_targets
@@ -199,6 +199,8 @@ class LmoEnv:
         self.prev_actions = np.zeros((n, a))
         self.prev_prev_actions = np.zeros((n, a))
         self.reference = np.zeros((n, 4))
+        self.heading_goal = np.zeros(n)
+        self.position_goal = np.zeros((n, 2))
         self.gait_phase = np.zeros(n)
         self.gait_envelope = np.zeros(n)
         self.episode_length_buf = np.zeros(n, np.int64)
@@ -277,6 +279,9 @@ class LmoEnv:
         self.commands.reset(ids)
         self.upper_body.reset(ids)
         self.reference[ids] = [0.0, 0.0, 0.0, self.command_spec.stand_height]
+        rot = quat_to_rot(qpos[:, 3:7])
+        self.heading_goal[ids] = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
+        self.position_goal[ids] = qpos[:, 0:2]
         self.gait_phase[ids] = 0.0
         self.gait_envelope[ids] = 0.0
         self.episode_length_buf[ids] = 0
@@ -325,7 +330,8 @@ class LmoEnv:
         # the prior follows the command the policy observed (an external command set since then takes effect next step)
         observed = self.state
         self.gait_envelope = self.gait_prior.envelope(self.gait_envelope, is_moving(observed.command, observed.reference), self.dt)
-        prior = self.gait_prior.leg_offsets(self.gait_phase, self.gait_envelope)
+        drop = self.command_spec.stand_height - observed.reference[:, 3]
+        prior = self.gait_prior.leg_offsets(self.gait_phase, self.gait_envelope, drop)
         ctrl[:, r.actuator_ids[r.leg_idx]] = control_targets(
             applied, prior, r.default_joint_pos[r.leg_idx], self.action_scale, self.action_clip, r.joint_range[r.leg_idx]
         )
@@ -429,13 +435,21 @@ class LmoEnv:
             air_time = self.feet_air_time.copy()
             foot_vel = np.zeros_like(foot_pos)
             joint_acc = np.zeros_like(joint_vel)
+        yaw = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
+        xy = qpos[:, 0:2]
+        if advance:  # the goals integrate the reference that was in effect during this step
+            spec = self.command_spec
+            self.heading_goal, heading_error = advance_heading_goal(self.heading_goal, yaw, self.reference[:, 2], spec)
+            self.position_goal, position_error = advance_position_goal(self.position_goal, xy, self.heading_goal, self.reference[:, :2], spec)
+        else:
+            heading_error, position_error = wrap_angle(self.heading_goal - yaw), self.position_goal - xy
         ctx = self.events.context
         moving = is_moving(self.commands.u, self.reference)
         return State(
             base_pos=qpos[:, 0:3].copy(),
             base_quat=quat.copy(),
             base_rot=rot,
-            yaw=np.arctan2(rot[:, 1, 0], rot[:, 0, 0]),
+            yaw=yaw,
             base_lin_vel=np.einsum("nji,nj->ni", rot, lin_world),
             base_ang_vel=qvel[:, 3:6].copy(),
             projected_gravity=-rot[:, 2, :],
@@ -456,6 +470,8 @@ class LmoEnv:
             torso_ang_vel=self._cvel[:, r.torso_body_id, 0:3].copy(),
             command=self.commands.u.copy(),
             reference=self.reference.copy(),
+            heading_error=heading_error,
+            position_error=to_heading_frame(position_error, yaw),
             moving=moving,
             gait_phase=self.gait_phase.copy(),
             action=self.actions,

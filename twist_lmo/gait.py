@@ -1,4 +1,5 @@
-"""The gait prior: a clock-driven swing added to the leg targets while the robot is told to move.
+"""The gait prior: a clock-driven swing added to the leg targets while the robot is told to move, and a squat
+posture that follows the reference height.
 
 Why: PPO on its own did not discover foot lift-off within the hour (run t4 and the 20-minute probes kept both feet
 on the ground, max foot height 2 mm, and so never walked). With the prior each leg flexes hip, knee and ankle
@@ -7,7 +8,16 @@ together during its half of the gait clock, which lifts the foot with the sole p
     s_left  = max(sin(2 pi phase), 0)        s_right = max(-sin(2 pi phase), 0)
     offset  = envelope * amplitude * s * [-1, 0, 0, 2, -1, 0]   (hip pitch, roll, yaw, knee, ankle pitch, roll)
 
-so the policy only has to learn balance and foot placement. ``envelope`` follows the moving flag (a command flag is
+so the policy only has to learn balance and foot placement. The squat posture is one flexion a on both legs (SQUAT_PATTERN),
+sized so that the hips drop by the reference's distance below the stand height. Knee 2a and ankle -a tilt shank and
+thigh by a each, so with the soles flat the hip-over-ankle height is L cos(a0 + a) + const (fitted to the model's
+kinematics: L = 0.632 m, a0 = 0.15 rad, within 0.3 mm for a up to 0.8 rad; tests/test_gait.py checks it); the hip
+flexes 0.3 a more, which leans the torso forward by 0.3 a and keeps the CoM over the feet (measured with zero
+action: the upright squat to 0.62 m falls backward after 1.6 s, the leaning one after 2.4 s). So
+
+    a(drop) = arccos(cos(a0) - drop / L) - a0,     drop = max(stand height - reference height, 0)
+
+(run t9 never squatted with the height reward alone: 0.768 m for 0.62). ``envelope`` follows the moving flag (a command flag is
 set or the shaped reference is not yet at rest) at a bounded rate, so stepping starts and stops smoothly and the
 feet come down after a stop. The prior is a deterministic function of the gait clock and the command stream,
 like the reference shaping: the exported controller runs this same code (deploy.LmoController).
@@ -23,12 +33,17 @@ from twist_lmo.config import ConfigError
 
 # Per leg, in LEG_JOINTS order (hip pitch, roll, yaw, knee, ankle pitch, roll): the flexion that lifts the foot flat.
 SWING_PATTERN = np.array([-1.0, 0.0, 0.0, 2.0, -1.0, 0.0])
+# Per leg: the squat flexion, with the hip flexed 0.3 more so the torso leans forward (see above).
+SQUAT_PATTERN = np.array([-1.3, 0.0, 0.0, 2.0, -1.0, 0.0])
+SQUAT_LEAN = 0.3  # torso pitch per unit of squat flexion, forward (what keeps the soles flat)
 
 
 @dataclass(frozen=True)
 class GaitPrior:
-    amplitude: float  # rad of hip pitch at mid-swing (knee twice that); 0 switches the prior off
+    amplitude: float  # rad of hip pitch at mid-swing (knee twice that); 0 switches the swing off
     ramp_s: float  # seconds for the envelope to go from 0 to 1 (or back)
+    leg_length: float = 0.0  # m, squat posture (see above); 0 switches the posture off
+    base_flexion: float = 0.0  # rad, a0 of the default pose
 
     @classmethod
     def from_cfg(cls, cfg: dict) -> "GaitPrior":
@@ -36,34 +51,58 @@ class GaitPrior:
             return cls(0.0, 1.0)  # a run saved before the prior existed was trained without one
         c = cfg["env"]["gait_prior"]
         if not isinstance(c, dict):
-            raise ConfigError("config key 'env.gait_prior' must be a mapping {amplitude, ramp_s}")
+            raise ConfigError("config key 'env.gait_prior' must be a mapping {amplitude, ramp_s, squat}")
         amp, ramp = c.get("amplitude"), c.get("ramp_s")
         if not isinstance(amp, (int, float)) or not 0.0 <= amp <= 1.0:
             raise ConfigError(f"config key 'env.gait_prior.amplitude' must be a number in [0, 1] rad, got {amp!r}")
         if not isinstance(ramp, (int, float)) or ramp <= 0:
             raise ConfigError(f"config key 'env.gait_prior.ramp_s' must be a number > 0, got {ramp!r}")
-        return cls(float(amp), float(ramp))
+        squat = c.get("squat", {"leg_length": 0.0, "base_flexion": 0.0})  # runs saved before the posture had none
+        length, a0 = (squat.get(k) if isinstance(squat, dict) else None for k in ("leg_length", "base_flexion"))
+        if not isinstance(length, (int, float)) or not (length == 0 or 0.2 <= length <= 2.0):
+            raise ConfigError(f"config key 'env.gait_prior.squat.leg_length' must be 0 (off) or in [0.2, 2] m, got {length!r}")
+        if not isinstance(a0, (int, float)) or not 0.0 <= a0 < 1.0:
+            raise ConfigError(f"config key 'env.gait_prior.squat.base_flexion' must be a number in [0, 1) rad, got {a0!r}")
+        return cls(float(amp), float(ramp), float(length), float(a0))
 
     @classmethod
     def from_dict(cls, d: dict) -> "GaitPrior":
-        """From export metadata (``control.gait_prior``)."""
-        return cls(float(d["amplitude"]), float(d["ramp_s"]))
+        """From export metadata (``control.gait_prior``; exports before the squat posture have no posture)."""
+        return cls(float(d["amplitude"]), float(d["ramp_s"]), float(d.get("leg_length", 0.0)), float(d.get("base_flexion", 0.0)))
 
     def to_dict(self) -> dict:
-        return {"amplitude": self.amplitude, "ramp_s": self.ramp_s, "pattern": SWING_PATTERN.tolist(),
-                "rule": "offset = envelope * amplitude * max(+-sin(2 pi phase), 0) * pattern (left +, right -)"}
+        return {"amplitude": self.amplitude, "ramp_s": self.ramp_s, "leg_length": self.leg_length,
+                "base_flexion": self.base_flexion, "pattern": SWING_PATTERN.tolist(), "squat_pattern": SQUAT_PATTERN.tolist(),
+                "rule": "offset = envelope * amplitude * max(+-sin(2 pi phase), 0) * pattern (left +, right -) "
+                        "+ squat_flexion(drop) * squat_pattern; squat_flexion = arccos(cos(base_flexion) - drop / leg_length) "
+                        "- base_flexion, drop = max(stand height - reference height, 0)"}
+
+    @property
+    def active(self) -> bool:
+        return self.amplitude > 0 or self.leg_length > 0
+
+    def squat_flexion(self, drop: np.ndarray) -> np.ndarray:
+        """(N,) flexion a that lowers the pelvis by ``drop`` (N,) metres (0 for no drop or no posture)."""
+        if self.leg_length <= 0:
+            return np.zeros_like(drop)
+        c = np.cos(self.base_flexion) - np.maximum(drop, 0.0) / self.leg_length
+        return np.arccos(np.maximum(c, -1.0)) - self.base_flexion
 
     def envelope(self, envelope: np.ndarray, moving: np.ndarray, dt: float) -> np.ndarray:
         """One control step of the envelope toward 1 (moving) or 0, at most dt / ramp_s per step."""
         step = dt / self.ramp_s
         return envelope + np.minimum(np.maximum(moving - envelope, -step), step)  # stays in [0, 1]
 
-    def leg_offsets(self, phase: np.ndarray, envelope: np.ndarray) -> np.ndarray:
-        """(N, 12) leg target offsets, LEG_JOINTS order, for gait phases (N,) and envelopes (N,)."""
+    def leg_offsets(self, phase: np.ndarray, envelope: np.ndarray, drop: np.ndarray | None = None) -> np.ndarray:
+        """(N, 12) leg target offsets, LEG_JOINTS order, for gait phases (N,), envelopes (N,) and squat drops (N,),
+        the reference height's distance below the stand height."""
         wave = np.sin(2 * np.pi * phase)
         swing = np.stack([np.maximum(wave, 0.0), np.maximum(-wave, 0.0)], axis=1)  # (N, 2): left, right
         gain = (self.amplitude * envelope)[:, None] * swing
-        return (gain[:, :, None] * SWING_PATTERN[None, None, :]).reshape(len(phase), 2 * len(SWING_PATTERN))
+        offsets = gain[:, :, None] * SWING_PATTERN[None, None, :]
+        if drop is not None and self.leg_length > 0:
+            offsets = offsets + self.squat_flexion(drop)[:, None, None] * SQUAT_PATTERN[None, None, :]
+        return offsets.reshape(len(phase), 2 * len(SWING_PATTERN))
 
 
 def is_moving(u: np.ndarray, reference: np.ndarray) -> np.ndarray:

@@ -38,6 +38,12 @@ def reference(s: State) -> np.ndarray:
     return s.reference
 
 
+@term(1)
+def heading_error(s: State) -> np.ndarray:
+    """The integrated reference heading minus the measured yaw (leashed, commands.advance_heading_goal)."""
+    return s.heading_error[:, None]
+
+
 @term(2)
 def gait_clock(s: State) -> np.ndarray:
     phase = 2 * np.pi * s.gait_phase
@@ -73,6 +79,12 @@ def last_action(s: State) -> np.ndarray:
 @term(3)
 def base_lin_vel(s: State) -> np.ndarray:
     return s.base_lin_vel
+
+
+@term(2)
+def position_error(s: State) -> np.ndarray:
+    """The integrated reference position minus the base position, heading frame (leashed)."""
+    return s.position_error
 
 
 @term(1)

@@ -45,6 +45,18 @@ def track_height_exp(s: State, sigma: float = 0.05) -> np.ndarray:
     return np.exp(-((s.reference[:, 3] - s.base_pos[:, 2]) ** 2) / sigma**2)
 
 
+@term
+def track_heading_exp(s: State, sigma: float = 0.3) -> np.ndarray:
+    """Face the integrated reference heading: holds the heading while standing and ends a turn where told."""
+    return np.exp(-(s.heading_error**2) / sigma**2)
+
+
+@term
+def track_position_exp(s: State, sigma: float = 0.3) -> np.ndarray:
+    """Be where the integrated reference velocity leads: stops where told, no drift."""
+    return np.exp(-np.sum(s.position_error**2, axis=1) / sigma**2)
+
+
 # --- base stability -----------------------------------------------------------------------------------------
 @term
 def lin_vel_z_l2(s: State) -> np.ndarray:

@@ -33,6 +33,8 @@ class State:
     torso_ang_vel: np.ndarray  # (N,3) torso angular velocity, world
     command: np.ndarray  # (N,4) u = [s_x, s_y, s_psi, h*]
     reference: np.ndarray  # (N,4) shaped [vx, vy, wz, h]
+    heading_error: np.ndarray  # (N,) heading goal - yaw, rad (commands.advance_heading_goal)
+    position_error: np.ndarray  # (N,2) position goal - base xy, in the heading frame, m
     moving: np.ndarray  # (N,) bool: a flag is set or the reference has not yet come to rest
     gait_phase: np.ndarray  # (N,) in [0, 1)
     action: np.ndarray  # (N,A) policy output this step

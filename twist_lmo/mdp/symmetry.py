@@ -37,6 +37,7 @@ _A_PERM, _A_SIGN = joint_mirror(LEG_JOINTS)
 TERM_MIRRORS = {
     "command": (None, [1, -1, -1, 1]),
     "reference": (None, [1, -1, -1, 1]),
+    "heading_error": (None, [-1]),
     "gait_clock": (None, [-1, -1]),  # the mirrored gait is half a period away: sin, cos change sign
     "base_ang_vel": (None, [-1, 1, -1]),
     "projected_gravity": (None, [1, -1, 1]),
@@ -44,6 +45,7 @@ TERM_MIRRORS = {
     "joint_vel": (_J_PERM, _J_SIGN),
     "last_action": (_A_PERM, _A_SIGN),
     "base_lin_vel": (None, [1, -1, 1]),
+    "position_error": (None, [1, -1]),
     "base_height": (None, [1]),
     "foot_contact_forces": ([1, 0], [1, 1]),
     "foot_heights": ([1, 0], [1, 1]),

@@ -46,16 +46,18 @@ def privileged_terms(meta: dict) -> list[tuple[str, int]]:
 class Privileged:
     """The privileged observation (raw units) from the sim's ground truth, term by term as the training env."""
 
-    SUPPORTED = ("base_lin_vel", "base_height", "foot_contact_forces", "foot_heights", "friction", "mass_and_com",
-                 "gain_scales", "payloads", "action_delay")
+    SUPPORTED = ("base_lin_vel", "position_error", "base_height", "foot_contact_forces", "foot_heights", "friction",
+                 "mass_and_com", "gain_scales", "payloads", "action_delay")
 
-    def __init__(self, terms: list[tuple[str, int]], world):
+    def __init__(self, terms: list[tuple[str, int]], world, ctrl):
         unknown = [n for n, _ in terms if n not in self.SUPPORTED]
         if unknown:
             raise ControllerError(f"the policy observes privileged terms the sim server cannot provide: {unknown} "
                                   f"(it provides {list(self.SUPPORTED)})")
         self.terms = terms
         self.world = world
+        self.ctrl = ctrl  # its reference and heading goal drive the position goal, as in training
+        self.position_goal = np.zeros((1, 2))
         import mujoco  # noqa: PLC0415
 
         m = world.model
@@ -70,6 +72,8 @@ class Privileged:
         for name, size in self.terms:
             if name == "base_lin_vel":
                 v = rot.T @ d.qvel[w.root_v : w.root_v + 3]
+            elif name == "position_error":
+                v = self._position_error(pos, rot)
             elif name == "base_height":
                 v = pos[2:3]
             elif name == "foot_contact_forces":
@@ -91,3 +95,17 @@ class Privileged:
                 raise ControllerError(f"privileged term '{name}' has size {size} in the export, the sim provides {v.size}")
             parts.append(v)
         return np.concatenate(parts) if parts else np.zeros(0)
+
+    def _position_error(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+        """The position goal (commands.advance_position_goal) minus the base, heading frame; restarts at the base
+        on the controller's first tick after a reset."""
+        from twist_lmo.commands import advance_position_goal, to_heading_frame  # noqa: PLC0415
+
+        c = self.ctrl
+        xy = pos[None, :2]
+        if c.first[0]:
+            self.position_goal = xy.copy()
+            error = np.zeros((1, 2))
+        else:
+            self.position_goal, error = advance_position_goal(self.position_goal, xy, c.heading_goal, c.reference[:, :2], c.spec)
+        return to_heading_frame(error, np.array([np.arctan2(rot[1, 0], rot[0, 0])]))[0]

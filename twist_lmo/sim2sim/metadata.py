@@ -16,7 +16,7 @@ import numpy as np
 from twist_lmo.commands import CommandSpec
 
 # Observation noise of the deployable terms when the metadata does not carry the schema (cfg/env.yaml values).
-DEFAULT_SENSOR_NOISE = {"base_ang_vel": 0.2, "projected_gravity": 0.05, "joint_pos_rel": 0.01, "joint_vel": 1.5}
+DEFAULT_SENSOR_NOISE = {"base_ang_vel": 0.2, "projected_gravity": 0.05, "joint_pos_rel": 0.01, "joint_vel": 1.5, "heading_error": 0.02}
 DEFAULT_TERMINATIONS = {"min_height": 0.45, "max_tilt": 0.8}
 
 
@@ -94,13 +94,7 @@ def spec_from_metadata(meta: dict, control_dt: float, where: Path) -> CommandSpe
     if c is None:
         raise MetadataError(f"{where}: no command spec ('command_spec' with cruise_speed, max_accel, height_range, height_rate)")
     try:
-        spec = CommandSpec(
-            np.asarray(c["cruise_speed"], float),
-            np.asarray(c["max_accel"], float),
-            (float(c["height_range"][0]), float(c["height_range"][1])),
-            float(c["height_rate"]),
-            float(c.get("dt", control_dt)),
-        )
+        spec = CommandSpec.from_dict(c, control_dt)
     except (KeyError, TypeError, IndexError, ValueError) as e:
         raise MetadataError(f"{where}: malformed command spec {c!r}: {e}") from e
     if spec.cruise.shape != (3,) or spec.accel.shape != (3,):

@@ -300,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
     if note:
         print(f"error: {note}", file=sys.stderr)
         for d in wdirs:
-            for log in ("sim.log", "cmd.log"):
+            for log in ("sim.log", "sim.stderr", "cmd.log", "cmd.stderr"):
                 print(f"--- {d / log} (tail) ---\n{_tail(d / log)}", file=sys.stderr)
     print(f"report: {out / 'report.md'}")
     if note:

@@ -90,7 +90,7 @@ class SimServer:
         self.noise = {k: v * args.sensor_noise for k, v in noise.items()}
         meta = controller_metadata(ctrl)
         terms = privileged_terms(meta)
-        self.privileged = Privileged(terms, world) if terms else None
+        self.privileged = Privileged(terms, world, ctrl) if terms else None
         self.stand = np.array([0.0, 0.0, 0.0, self.facts.spec.stand_height])
         self.default_upper = self.facts.default_joint_pos[self.facts.upper_idx].copy()
         self.default_legs = self.facts.default_joint_pos[self.facts.action_idx].copy()
@@ -366,7 +366,7 @@ class SimServer:
         return cmd, None
 
     def sensors(self):
-        gyro, grav, q, dq = self.obs_hist[0]
+        gyro, grav, q, dq, yaw = self.obs_hist[0]
         n = self.noise
         if any(n.values()):
             r = self.rng
@@ -374,7 +374,8 @@ class SimServer:
             grav = grav + r.uniform(-1, 1, 3) * n["projected_gravity"]
             q = q + r.uniform(-1, 1, q.shape) * n["joint_pos_rel"]
             dq = dq + r.uniform(-1, 1, dq.shape) * n["joint_vel"]
-        return gyro, grav, q, dq
+            yaw = yaw + r.uniform(-1, 1) * n["heading_error"]
+        return gyro, grav, q, dq, yaw
 
     def step(self) -> None:
         t0 = time.perf_counter()
@@ -392,12 +393,12 @@ class SimServer:
         w = self.world
         w.set_payload(self.payload)
         priv = self.privileged() if self.privileged is not None else None
-        gyro, grav, q, dq = self.sensors()
+        gyro, grav, q, dq, yaw = self.sensors()
         t1 = time.perf_counter()
         if self.args.drop_action > 0 and self.rng.random() < self.args.drop_action:
             self.counts["actions_dropped_injected"] += 1
         else:
-            out = self.ctrl.step(u, gyro, grav, q, dq, priv) if priv is not None else self.ctrl.step(u, gyro, grav, q, dq)
+            out = self.ctrl.step(u, gyro, grav, q, dq, priv, yaw=yaw)
             self.leg_targets = np.asarray(out, float)
         t2 = time.perf_counter()
         samples = w.step(self.leg_targets, self.upper_q, wrench, sample_every=1 if self.obs_delay_steps else 0)

@@ -288,11 +288,13 @@ class World:
         q = d.qpos[self.root_q + 3 : self.root_q + 7]
         return d.qpos[self.root_q : self.root_q + 3], q, quat_to_rot(q)
 
-    def sensors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """What the robot measures: gyro (body frame), projected gravity, joint positions and velocities."""
+    def sensors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """What the robot measures: gyro (body frame), projected gravity, joint positions and velocities, yaw (the
+        IMU orientation's heading)."""
         d = self.data
         _, _, rot = self.base()
-        return (d.qvel[self.root_v + 3 : self.root_v + 6].copy(), -rot[2, :].copy(), d.qpos[self.qadr].copy(), d.qvel[self.dadr].copy())
+        return (d.qvel[self.root_v + 3 : self.root_v + 6].copy(), -rot[2, :].copy(), d.qpos[self.qadr].copy(), d.qvel[self.dadr].copy(),
+                float(np.arctan2(rot[1, 0], rot[0, 0])))
 
     def foot_heights(self) -> np.ndarray:
         """Height of each sole (the model's foot sites; ankle bodies for a model without them), m."""
