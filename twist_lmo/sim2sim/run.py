@@ -32,7 +32,7 @@ SIM_OPTIONS = (
     ("--backend", str, "onnx", "onnx (ONNX Runtime) or jit (TorchScript)"),
     ("--mjcf", str, None, "another model of the robot (joints mapped by name)"),
     ("--physics-dt", float, 0.001, "physics step (s)"),
-    ("--integrator", str, "implicitfast", None),
+    ("--integrator", str, "Euler", None),
     ("--solver", str, "Newton", None),
     ("--cone", str, "elliptic", None),
     ("--iterations", int, 100, None),

@@ -586,7 +586,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mjcf", default=None, help="robot model (default: the export's training model)")
     p.add_argument("--realtime", action="store_true", help="tick by the wall clock (default: lockstep)")
     p.add_argument("--physics-dt", type=float, default=0.001)
-    p.add_argument("--integrator", default="implicitfast")
+    p.add_argument("--integrator", default="Euler")
     p.add_argument("--solver", default="Newton")
     p.add_argument("--cone", default="elliptic")
     p.add_argument("--iterations", type=int, default=100)

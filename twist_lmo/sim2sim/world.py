@@ -1,12 +1,15 @@
 """The sim server's own MuJoCo: any model of the robot, joints mapped by name, driven by our PD.
 
-The model's actuators are switched off (zero gain and bias); every joint is driven by a PD computed here at each
-physics step from the export's Kp, Kd and effort limits, ``tau = clip(kp (q* - q) - kd dq, -limit, limit)``,
-written to ``qfrc_applied`` — the way a robot's joint controller runs, and the same for any MJCF. Joints of the
-model that the export does not name (e.g. wrists) are held at their default angle by the model's own position gains
-when it has them, else by HOLD_GAINS. A joint the export names and the model lacks is an error naming it.
+The model's own actuators are replaced: every joint gets a PD actuator built from the export's Kp, Kd and effort
+limits, ``tau = clip(kp (q* - q) - kd dq, -limit, limit)`` at every physics step, the same for any MJCF. It is a
+MuJoCo actuator (fixed gain, affine bias, force range) so the substeps run in MuJoCo's C loop
+(``mj_step(..., nstep)``); the default integrator is Euler, which keeps that PD explicit, the way a robot's joint
+controller runs (implicit only in the joints' own damping). Joints of the model that the export does not name
+(e.g. wrists) are held at their default angle by the model's own position gains when it has them, else by
+HOLD_GAINS. A joint the export names and the model lacks is an error naming it.
 By default the physics is harder than training: dt 0.001 s, 20 substeps per 50 Hz step, Newton with an elliptic
-friction cone and far more solver iterations (training: dt 0.005 x 4, pyramidal, 4 iterations).
+friction cone and far more solver iterations, explicit PD (training: dt 0.005 x 4, pyramidal, 4 iterations,
+implicitfast with the model's position actuators).
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ class WorldError(ValueError):
 @dataclass(frozen=True)
 class Physics:
     dt: float = 0.001
-    integrator: str = "implicitfast"
+    integrator: str = "Euler"
     solver: str = "Newton"
     cone: str = "elliptic"
     iterations: int = 100
@@ -73,8 +76,9 @@ def quat_to_rot(q: np.ndarray) -> np.ndarray:
     ])
 
 
-def load_model(path: Path) -> mujoco.MjModel:
-    """Compile the MJCF; a model without a ground plane gets one (a bare robot file is enough)."""
+def load_spec(path: Path) -> mujoco.MjSpec:
+    """Parse the MJCF (checking that it compiles); a model without a ground plane gets one (a bare robot file is
+    enough)."""
     if not path.is_file():
         raise WorldError(f"robot model not found: {path}")
     try:
@@ -85,8 +89,26 @@ def load_model(path: Path) -> mujoco.MjModel:
     if not np.any(model.geom_type == int(mujoco.mjtGeom.mjGEOM_PLANE)):
         spec.worldbody.add_geom(name="sim2sim_floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
                                 contype=1, conaffinity=1)
-        model = spec.compile()
-    return model
+    return spec
+
+
+def pd_actuators(spec: mujoco.MjSpec, joints: list[str], kp: np.ndarray, kd: np.ndarray, limit: np.ndarray) -> mujoco.MjModel:
+    """The model with its actuators replaced by one PD actuator per joint, in ``joints`` order (ctrl = q*)."""
+    for a in list(spec.actuators):
+        spec.delete(a)
+    for name, p, d, lim in zip(joints, kp, kd, limit):
+        a = spec.add_actuator(name=f"sim2sim_pd_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        a.gaintype, a.biastype = mujoco.mjtGain.mjGAIN_FIXED, mujoco.mjtBias.mjBIAS_AFFINE
+        a.gainprm[0], a.biasprm[1], a.biasprm[2] = p, -p, -d
+        a.forcelimited, a.forcerange = True, [-lim, lim]
+    return spec.compile()
+
+
+def where_sorted(order: np.ndarray) -> np.ndarray:
+    """Inverse of a permutation: where each original item went."""
+    where = np.empty(len(order), np.int64)
+    where[order] = np.arange(len(order))
+    return where
 
 
 class World:
@@ -94,12 +116,14 @@ class World:
         self.facts = facts
         self.path = Path(mjcf)
         self.physics = physics
-        m = self.model = load_model(self.path)
-        physics.apply(m)
+        spec = load_spec(self.path)
+        for k, j in enumerate(spec.joints):  # the PD actuators name their joints
+            if not j.name:
+                j.name = f"sim2sim_joint_{k}"
+        m = spec.compile()
         self.substeps = int(round(facts.control_dt / physics.dt))
         if self.substeps < 1 or abs(self.substeps * physics.dt - facts.control_dt) > 1e-9:
             raise WorldError(f"physics dt {physics.dt} does not divide the control period {facts.control_dt}")
-        self.data = mujoco.MjData(m)
         term = terminations or facts.terminations()
         self.min_height, self.max_tilt = float(term["min_height"]), float(term["max_tilt"])
 
@@ -142,25 +166,28 @@ class World:
                 ekp.append(HOLD_GAINS[0])
                 ekd.append(HOLD_GAINS[1])
                 elim.append(HOLD_GAINS[2])
-        # the model's actuators are switched off: our PD drives every joint through qfrc_applied
-        m.actuator_gainprm[:] = 0.0
-        m.actuator_biasprm[:] = 0.0
-        # every PD-driven joint, in qpos order (usually one contiguous block: the loop then works on array views)
+        # every PD-driven joint, in qpos order: the PD actuators replace the model's own
         e = np.array(extra, np.int64)
-        qadr = np.concatenate([self.qadr, m.jnt_qposadr[e] if len(e) else np.zeros(0, np.int64)]).astype(np.int64)
-        dadr = np.concatenate([self.dadr, m.jnt_dofadr[e] if len(e) else np.zeros(0, np.int64)]).astype(np.int64)
-        order = np.argsort(qadr, kind="stable")
-        self.pd_qadr, self.pd_dadr = qadr[order], dadr[order]
+        jids = np.concatenate([ids, e]).astype(np.int64)
+        order = np.argsort(m.jnt_qposadr[jids], kind="stable")
+        self.pd_qadr = m.jnt_qposadr[jids][order]
         self.pd_kp = np.concatenate([facts.kp, ekp])[order]
         self.pd_kd = np.concatenate([facts.kd, ekd])[order]
         self.pd_lim = np.concatenate([facts.effort_limit, elim])[order]
-        where = np.empty(len(order), np.int64)
-        where[order] = np.arange(len(order))
-        self.pd_of_joint = where[: self.num_joints]  # PD position of each export joint
+        names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(j)) for j in jids[order]]
+        held = np.zeros(len(order), bool)
+        held[where_sorted(order)[self.num_joints:]] = True
+        m = self.model = pd_actuators(spec, names, self.pd_kp, np.where(held, 0.0, self.pd_kd), self.pd_lim)
+        physics.apply(m)
+        # Held extra joints (often light, e.g. a wrist): their damping is the joint's own (implicit, stable for any
+        # inertia) and their reflected inertia at least kp dt^2, so the explicit hold spring is stable at this dt.
+        dofs = m.jnt_dofadr[jids[order][held]]
+        m.dof_damping[dofs] += self.pd_kd[held]
+        m.dof_armature[dofs] = np.maximum(m.dof_armature[dofs], self.pd_kp[held] * physics.dt**2)
+        self.data = mujoco.MjData(m)
+        self.pd_of_joint = where_sorted(order)[: self.num_joints]  # PD actuator of each export joint
         self.pd_of_action = self.pd_of_joint[self.action_idx]
         self.pd_of_upper = self.pd_of_joint[self.upper_idx]
-        n = len(order)
-        self._contiguous = n > 0 and all(np.array_equal(a, a[0] + np.arange(n)) for a in (self.pd_qadr, self.pd_dadr))
 
         # start pose: the model's "stand" keyframe (else its qpos0); the export's default angles on its joints
         key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "stand")
@@ -207,18 +234,10 @@ class World:
         self.payload = np.zeros(3)
         self.tau = np.zeros(self.num_joints)
         self._contact_cache = None
-        self._bind()
         self._f6 = np.zeros(6)
         self.prev_contact = np.array([True, True])
         self.swing_peak = np.zeros(2)
         self.reset()
-
-    def _bind(self) -> None:
-        d, n = self.data, len(self.pd_qadr)
-        if self._contiguous:
-            q0, v0 = int(self.pd_qadr[0]), int(self.pd_dadr[0])
-            self._q, self._v, self._f = d.qpos[q0 : q0 + n], d.qvel[v0 : v0 + n], d.qfrc_applied[v0 : v0 + n]
-        self._e, self._tmp, self._nlim = np.empty(n), np.empty(n), -self.pd_lim
 
     # ------------------------------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -227,6 +246,7 @@ class World:
         d.qpos[:] = self.qpos0
         d.qvel[:] = 0.0
         self.targets = self.qpos0[self.pd_qadr].copy()
+        d.ctrl[:] = self.targets
         self.set_payload(np.zeros(3))
         d.xfrc_applied[:] = 0.0
         mujoco.mj_forward(m, d)
@@ -253,27 +273,16 @@ class World:
         t = self.targets
         t[self.pd_of_action] = leg_targets
         t[self.pd_of_upper] = upper_targets
+        d.ctrl[:] = t
         d.xfrc_applied[self.torso_body] = wrench
-        kp, kd, lim, nlim = self.pd_kp, self.pd_kd, self.pd_lim, self._nlim
-        e, tmp = self._e, self._tmp
         samples = []
-        step = mujoco.mj_step
-        for _ in range(self.substeps):
-            if self._contiguous:  # tau = clip(kp (t - q) - kd dq) on views of qpos, qvel and qfrc_applied
-                np.subtract(t, self._q, out=e)
-                e *= kp
-                np.multiply(kd, self._v, out=tmp)
-                e -= tmp
-                np.minimum(e, lim, out=e)
-                np.maximum(e, nlim, out=e)
-                self._f[:] = e
-            else:
-                e[:] = np.clip(kp * (t - d.qpos[self.pd_qadr]) - kd * d.qvel[self.pd_dadr], nlim, lim)
-                d.qfrc_applied[self.pd_dadr] = e
-            step(m, d)
-            if sample_every:
+        if sample_every:
+            for _ in range(self.substeps):
+                mujoco.mj_step(m, d)
                 samples.append(self.sensors())
-        self.tau = e[self.pd_of_joint].copy()
+        else:
+            mujoco.mj_step(m, d, nstep=self.substeps)
+        self.tau = d.actuator_force[self.pd_of_joint].copy()
         self._contact_cache = None
         # derived positions and velocities (com, body velocities) of the new state, as the training env reads them
         mujoco.mj_kinematics(m, d)
@@ -354,5 +363,5 @@ class World:
             "physics": self.physics.describe(),
             "substeps": self.substeps,
             "extra_joints_held": self.extra_names,
-            "pd": "tau = clip(kp (q* - q) - kd dq, +-effort_limit) at every physics step, model actuators off",
+            "pd": "tau = clip(kp (q* - q) - kd dq, +-effort_limit) at every physics step (PD actuators replace the model's)",
         }
