@@ -1,8 +1,9 @@
 """Command probe: ``python -m twist_lmo.probe <expid | exported-dir> [--checkpoint N] [--hold S]``.
 
 Holds each LMO command for ``--hold`` seconds (one env per command, evaluation physics) and prints what the
-robot did: mean body velocity and yaw rate over the hold after the reference ramp, final pelvis height, falls.
-and the highest foot lift (a policy that never lifts a foot cannot walk, whatever its return).
+robot did: mean body velocity and yaw rate over the hold after the reference ramp, final pelvis height, final
+heading error against the integrated reference (leashed to the goal's 0.5 rad), falls, and the highest foot lift
+(a policy that never lifts a foot cannot walk, whatever its return).
 A quicker and more telling read of a training run than its return: does it step, walk, turn and squat when told?
 """
 
@@ -61,7 +62,7 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
             "target_vx": target[i, 0], "vx": mean[i, 0],
             "target_vy": target[i, 1], "vy": mean[i, 1],
             "target_wz": target[i, 2], "wz": mean[i, 2],
-            "target_h": u[i, 3], "h": float(env.state.base_pos[i, 2]),
+            "target_h": u[i, 3], "h": float(env.state.base_pos[i, 2]), "heading_error": float(env.state.heading_error[i]),
             "foot_lift": float(lift[i]), "fell": float(fell[i]),
         }
         for i, name in enumerate(PROBES)
@@ -69,11 +70,11 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
 
 
 def format_probe(result: dict[str, dict[str, float]]) -> str:
-    lines = ["| command | vx (target) | vy (target) | yaw rate (target) | height (target) | foot lift | fell |", "|---|---|---|---|---|---|---|"]
+    lines = ["| command | vx (target) | vy (target) | yaw rate (target) | height (target) | heading error | foot lift | fell |", "|---|---|---|---|---|---|---|---|"]
     for name, r in result.items():
         lines.append(
             f"| {name} | {r['vx']:+.3f} ({r['target_vx']:+.2f}) | {r['vy']:+.3f} ({r['target_vy']:+.2f}) | "
-            f"{r['wz']:+.3f} ({r['target_wz']:+.2f}) | {r['h']:.3f} ({r['target_h']:.2f}) | {r['foot_lift']:.3f} | {'yes' if r['fell'] else 'no'} |"
+            f"{r['wz']:+.3f} ({r['target_wz']:+.2f}) | {r['h']:.3f} ({r['target_h']:.2f}) | {r['heading_error']:+.3f} | {r['foot_lift']:.3f} | {'yes' if r['fell'] else 'no'} |"
         )
     return "\n".join(lines)
 
