@@ -338,6 +338,25 @@ def test_mjcf_joints_are_mapped_by_name_extra_held_missing_refused(exports, tmp_
     assert r.returncode == 2 and "left_elbow_joint" in r.stderr
 
 
+def test_sim_pd_is_the_exports_explicit_clipped_law(exports):
+    """One physics step per tick: each joint's torque is clip(kp (q* - q) - kd dq) on the state before the step,
+    with the export's gains and effort limits (not the model's actuators)."""
+    facts = load_facts(exports["student"])
+    w = World(facts, PROJECT_ROOT / "assets" / "scene_flat.xml", Physics(dt=facts.control_dt))
+    assert w.substeps == 1
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        q, dq = w.data.qpos[w.qadr].copy(), w.data.qvel[w.dadr].copy()
+        legs = facts.default_joint_pos[facts.action_idx] + rng.uniform(-0.3, 0.3, len(facts.action_idx))
+        upper = facts.default_joint_pos[facts.upper_idx]
+        w.step(legs, upper, np.zeros(6))
+        target = facts.default_joint_pos.copy()
+        target[facts.action_idx] = legs
+        expect = np.clip(facts.kp * (target - q) - facts.kd * dq, -facts.effort_limit, facts.effort_limit)
+        np.testing.assert_allclose(w.tau, expect, rtol=1e-9, atol=1e-9)
+    assert np.abs(w.tau).max() > 1.0
+
+
 def test_keyboard_planner_sets_flags_height_and_arms(exports):
     spec = load_facts(exports["student"]).spec
     k = KeyPlanner(spec)
