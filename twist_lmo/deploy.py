@@ -395,8 +395,8 @@ class LmoController:
     (gait.py), the heading goal and the last action are kept here, as in training: on the first tick after ``reset``
     the reference is at rest at the stand height, the gait phase and envelope are 0 and the heading goal is the
     measured yaw; each later tick advances the phase by dt / gait period, the heading goal by the reference yaw rate
-    (commands.advance_heading_goal) and shapes the reference toward u. Targets are control.target: the graph's action plus the gait prior.
-    Inputs may also be batched: (B, ...) with ``batch=B``.
+    (commands.advance_heading_goal) and shapes the reference toward u. Targets are control.target: the graph's
+    action plus the gait prior. Inputs may also be batched: (B, ...) with ``batch=B``.
     """
 
     def __init__(self, step: DeployedStep, robot_joint_names: Sequence[str] | None = None, batch: int = 1):
