@@ -82,7 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compare", default=None, help="in-process eval report.json to show next to sim2sim (default: found next to the export)")
     p.add_argument("--timeout-s", type=float, default=None, help="give up after this long (default: from the suite length)")
     p.add_argument("--workers", type=int, default=None,
-                   help="parallel sim/command server pairs, scenarios split between them (default: cores + 1 in lockstep, 1 in real time)")
+                   help="parallel sim/command server pairs, scenarios split between them (default: 2 x cores in lockstep, 1 in real time)")
     p.add_argument("--nice", type=int, default=0, help="niceness change for Redis and both servers (e.g. -10 on a busy machine; negative needs root)")
     p.add_argument("--rt-priority", type=int, default=0,
                    help="real time only: run Redis and both servers SCHED_FIFO at this priority (1-99; needs root or CAP_SYS_NICE)")
@@ -205,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     jobs = sum(len(s.scenarios) for s in suites) * args.seeds
     # lockstep: one pair more than cores, so a core is busy while another pair waits on Redis (measured on 2 cores:
     # x12.3 with 2 pairs, x16.5 with 3, x15.8 with 4)
-    workers = args.workers if args.workers is not None else (1 if args.realtime else (os.cpu_count() or 1) + 1)
+    workers = args.workers if args.workers is not None else (1 if args.realtime else 2 * (os.cpu_count() or 1))
     workers = max(1, min(workers, jobs))
     server = None
     procs: list[tuple[subprocess.Popen, subprocess.Popen]] = []
