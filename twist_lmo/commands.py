@@ -64,7 +64,7 @@ class CommandSpec:
         leash = d.get("goal_leash", [0.5, 0.5])
         return cls(np.asarray(d["cruise_speed"], float), np.asarray(d["max_accel"], float),
                    (float(d["height_range"][0]), float(d["height_range"][1])), float(d["height_rate"]),
-                   float(d.get("dt", dt) if dt is not None else d["dt"]), (float(leash[0]), float(leash[1])))
+                   float(d["dt"] if dt is None else d.get("dt", dt)), (float(leash[0]), float(leash[1])))
 
     @property
     def stand_height(self) -> float:
@@ -113,6 +113,17 @@ def wrap_angle(x: np.ndarray) -> np.ndarray:
     return np.mod(x + np.pi, 2 * np.pi) - np.pi
 
 
+def yaw_of(rot: np.ndarray) -> np.ndarray:
+    """Heading (rad) of body-to-world rotation matrices (..., 3, 3)."""
+    return np.arctan2(rot[..., 1, 0], rot[..., 0, 0])
+
+
+def rotate_planar(v: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Planar vectors (N,2) turned by ``angle`` (N,) rad: heading frame to world with the heading, back with -yaw."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], axis=1)
+
+
 def advance_heading_goal(goal: np.ndarray, yaw: np.ndarray, yaw_rate: np.ndarray, spec: CommandSpec) -> tuple[np.ndarray, np.ndarray]:
     """One control step of the heading goal (N,): integrate the reference yaw rate, then keep the goal within the
     heading leash of the measured yaw. Returns (goal, error = goal - yaw wrapped to (-pi, pi])."""
@@ -124,18 +135,10 @@ def advance_position_goal(goal: np.ndarray, xy: np.ndarray, heading: np.ndarray,
     """One control step of the world position goal (N,2): integrate the reference velocity (N,2, heading frame)
     turned by the heading goal (N,), then keep the goal within the position leash of the robot ``xy``.
     Returns (goal, error = goal - xy in the world frame)."""
-    c, s = np.cos(heading), np.sin(heading)
-    step = np.stack([c * velocity[:, 0] - s * velocity[:, 1], s * velocity[:, 0] + c * velocity[:, 1]], axis=1) * spec.dt
-    error = goal + step - xy
+    error = goal + rotate_planar(velocity, heading) * spec.dt - xy
     norm = np.linalg.norm(error, axis=1, keepdims=True)
     error *= np.minimum(1.0, spec.goal_leash[0] / np.maximum(norm, 1e-12))
     return xy + error, error
-
-
-def to_heading_frame(v: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-    """World-frame planar vectors (N,2) in the heading frame of yaw (N,)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]], axis=1)
 
 
 def primitive_command(name: str, spec: CommandSpec, sign: int = 1, height: float | None = None) -> np.ndarray:

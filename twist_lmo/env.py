@@ -19,7 +19,7 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
-from twist_lmo.commands import CommandSampler, CommandSpec, advance_heading_goal, advance_position_goal, shape_reference, to_heading_frame, wrap_angle
+from twist_lmo.commands import CommandSampler, CommandSpec, advance_heading_goal, advance_position_goal, rotate_planar, shape_reference, wrap_angle, yaw_of
 from twist_lmo.config import ConfigError, require_positive
 from twist_lmo.curriculum import MAX_LEVEL, Curriculum, upright_assist_torque
 from twist_lmo.deploy import control_targets
@@ -279,8 +279,7 @@ class LmoEnv:
         self.commands.reset(ids)
         self.upper_body.reset(ids)
         self.reference[ids] = [0.0, 0.0, 0.0, self.command_spec.stand_height]
-        rot = quat_to_rot(qpos[:, 3:7])
-        self.heading_goal[ids] = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
+        self.heading_goal[ids] = yaw_of(quat_to_rot(qpos[:, 3:7]))
         self.position_goal[ids] = qpos[:, 0:2]
         self.gait_phase[ids] = 0.0
         self.gait_envelope[ids] = 0.0
@@ -435,7 +434,7 @@ class LmoEnv:
             air_time = self.feet_air_time.copy()
             foot_vel = np.zeros_like(foot_pos)
             joint_acc = np.zeros_like(joint_vel)
-        yaw = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
+        yaw = yaw_of(rot)
         xy = qpos[:, 0:2]
         if advance:  # the goals integrate the reference that was in effect during this step
             spec = self.command_spec
@@ -471,7 +470,7 @@ class LmoEnv:
             command=self.commands.u.copy(),
             reference=self.reference.copy(),
             heading_error=heading_error,
-            position_error=to_heading_frame(position_error, yaw),
+            position_error=rotate_planar(position_error, -yaw),  # heading frame
             moving=moving,
             gait_phase=self.gait_phase.copy(),
             action=self.actions,

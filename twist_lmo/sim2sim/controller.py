@@ -99,7 +99,7 @@ class Privileged:
     def _position_error(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
         """The position goal (commands.advance_position_goal) minus the base, heading frame; restarts at the base
         on the controller's first tick after a reset."""
-        from twist_lmo.commands import advance_position_goal, to_heading_frame  # noqa: PLC0415
+        from twist_lmo.commands import advance_position_goal, rotate_planar, yaw_of  # noqa: PLC0415
 
         c = self.ctrl
         xy = pos[None, :2]
@@ -108,4 +108,4 @@ class Privileged:
             error = np.zeros((1, 2))
         else:
             self.position_goal, error = advance_position_goal(self.position_goal, xy, c.heading_goal, c.reference[:, :2], c.spec)
-        return to_heading_frame(error, np.array([np.arctan2(rot[1, 0], rot[0, 0])]))[0]
+        return rotate_planar(error, -yaw_of(rot)[None])[0]

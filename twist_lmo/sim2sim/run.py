@@ -203,8 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     timeout = args.timeout_s or (horizon * 1.5 + 120 if args.realtime else horizon / 2 + 120)
 
     jobs = sum(len(s.scenarios) for s in suites) * args.seeds
-    # lockstep: one pair more than cores, so a core is busy while another pair waits on Redis (measured on 2 cores:
-    # x12.3 with 2 pairs, x16.5 with 3, x15.8 with 4)
+    # lockstep: two pairs per core, so a core is busy while another pair waits on Redis (measured on 2 cores, s10:
+    # x14.1 with 2 pairs, x15.8 with 3, x17.3 with 4, x15.6 with 6, x13.2 with 8)
     workers = args.workers if args.workers is not None else (1 if args.realtime else 2 * (os.cpu_count() or 1))
     workers = max(1, min(workers, jobs))
     server = None

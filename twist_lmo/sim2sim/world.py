@@ -20,6 +20,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from twist_lmo.commands import yaw_of
 from twist_lmo.footsteps import count_steps
 from twist_lmo.sim2sim.metadata import ExportFacts
 
@@ -175,8 +176,9 @@ class World:
         self.pd_kd = np.concatenate([facts.kd, ekd])[order]
         self.pd_lim = np.concatenate([facts.effort_limit, elim])[order]
         names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(j)) for j in jids[order]]
+        pd_of = where_sorted(order)  # PD actuator of each joint in jids
         held = np.zeros(len(order), bool)
-        held[where_sorted(order)[self.num_joints:]] = True
+        held[pd_of[self.num_joints:]] = True
         m = self.model = pd_actuators(spec, names, self.pd_kp, np.where(held, 0.0, self.pd_kd), self.pd_lim)
         physics.apply(m)
         # Held extra joints (often light, e.g. a wrist): their damping is the joint's own (implicit, stable for any
@@ -185,7 +187,7 @@ class World:
         m.dof_damping[dofs] += self.pd_kd[held]
         m.dof_armature[dofs] = np.maximum(m.dof_armature[dofs], self.pd_kp[held] * physics.dt**2)
         self.data = mujoco.MjData(m)
-        self.pd_of_joint = where_sorted(order)[: self.num_joints]  # PD actuator of each export joint
+        self.pd_of_joint = pd_of[: self.num_joints]  # PD actuator of each export joint
         self.pd_of_action = self.pd_of_joint[self.action_idx]
         self.pd_of_upper = self.pd_of_joint[self.upper_idx]
 
@@ -303,7 +305,7 @@ class World:
         d = self.data
         _, _, rot = self.base()
         return (d.qvel[self.root_v + 3 : self.root_v + 6].copy(), -rot[2, :].copy(), d.qpos[self.qadr].copy(), d.qvel[self.dadr].copy(),
-                float(np.arctan2(rot[1, 0], rot[0, 0])))
+                float(yaw_of(rot)))
 
     def foot_heights(self) -> np.ndarray:
         """Height of each sole (the model's foot sites; ankle bodies for a model without them), m."""
@@ -345,7 +347,7 @@ class World:
         fell = bool(pos[2] < self.min_height or grav[2] > -np.cos(self.max_tilt))
         return {
             "xy": [float(pos[0]), float(pos[1])],
-            "yaw": float(np.arctan2(rot[1, 0], rot[0, 0])),
+            "yaw": float(yaw_of(rot)),
             "planar_speed": float(np.hypot(lin_body[0], lin_body[1])),
             "yaw_rate": float(w_body[2]),
             "height": float(pos[2]),
