@@ -26,6 +26,7 @@ env:
     max_falls: 0.2                  # score < demote or more falls than this per robot per episode: level - step
     step: 0.02
     assist_until: 0.4               # share of the training budget by which the assist is gone regardless (level >= 1)
+    disturb_until: 0.85             # ... and by which the disturbance is full regardless (level 2), rising from 1 at assist_until
   assist:                           # upright assist at assist 1: roll/pitch spring-damper torque on the torso, from the
     stiffness: 300.0                #   pelvis orientation (N m/rad; the toppling stiffness m g h = 33 x 9.81 x 0.7 = 227)
     damping: 30.0                   # N m s/rad. Measured: with it, the gait prior alone steps for 5 s without a fall
@@ -88,7 +89,7 @@ env:
     feet_air_time: {weight: 1.0, threshold: 0.3}
     feet_phase: {weight: 1.0, swing_height: 0.07, sigma: 0.05}
     feet_slip: {weight: -0.25}
-    stand_still: {weight: -1.0}
+    stand_still: {weight: -2.0}
     feet_lateral_distance: {weight: -10.0, min_distance: 0.16}
     termination: {weight: -100.0}
 

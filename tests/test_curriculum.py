@@ -58,7 +58,18 @@ def test_level_moves_up_on_tracking_down_on_failure_and_holds_between():
 def test_assist_is_withdrawn_by_its_deadline_whatever_the_tracking():
     c = curriculum(start=0.0, step=0.02, assist_until=0.5)
     assert c.update(progress=0.25) == pytest.approx(0.5)  # nothing tracked: the floor alone moves it
-    assert c.update(progress=0.6) == pytest.approx(1.0) and c.assist == 0.0
+    assert c.update(progress=0.5) == pytest.approx(1.0) and c.assist == 0.0
+
+
+def test_disturbance_is_full_by_its_deadline_whatever_the_falls():
+    c = curriculum(start=0.0, step=0.02, assist_until=0.4, disturb_until=0.8)
+    falling = FakeState([[0.3, 0, 0.3, 0.78]], [[0.0, 0, 0]], [0.0], fell=True)
+    for progress, level in ((0.4, 1.0), (0.6, 1.5), (0.8, 2.0), (1.0, 2.0)):
+        c.observe(falling)  # failing every check: only the floor moves the level
+        assert c.update(progress=progress) == pytest.approx(level)
+    assert c.disturbance == 1.0
+    no_deadline = curriculum(start=0.0, assist_until=0.4, disturb_until=None)
+    assert no_deadline.update(progress=1.0) == pytest.approx(1.0)
 
 
 def test_level_stays_within_bounds_and_splits_into_assist_then_disturbance():
@@ -72,7 +83,8 @@ def test_level_stays_within_bounds_and_splits_into_assist_then_disturbance():
 
 @pytest.mark.parametrize(
     "change, message",
-    [({"promote": 0.3, "demote": 0.5}, "demote"), ({"step": 2.0}, "step"), ({"start": 2.5}, "start")],
+    [({"promote": 0.3, "demote": 0.5}, "demote"), ({"step": 2.0}, "step"), ({"start": 2.5}, "start"),
+     ({"assist_until": 0.5, "disturb_until": 0.4}, "disturb_until")],
 )
 def test_bad_curriculum_config_names_the_key(change, message):
     with pytest.raises(ConfigError, match=message):

@@ -9,6 +9,9 @@ the commanded planar speed and yaw rate the robots realise, projected on the com
 1 = on target, 0 = not moving, negative = the wrong way).
 
 One ``level`` in [0, 2] says where training is: assist = clip(1 - level, 0, 1), disturbance = clip(level - 1, 0, 1).
+Two deadlines put a floor under it, as shares of the training budget: the assist is gone by ``assist_until`` and
+the disturbance is full by ``disturb_until``. (t10 never met the promotion rule once unaided, so it ended with the
+disturbance at 0.04 and fell under any payload or push: docs/teacher.md.)
 """
 
 from __future__ import annotations
@@ -46,7 +49,8 @@ def upright_assist_torque(rot: np.ndarray, ang_vel_body: np.ndarray, stiffness: 
 
 def fixed_curriculum(level: float) -> dict:
     """An ``env.curriculum`` config that holds ``level`` (evaluation; runs saved before the curriculum existed)."""
-    return {"start": level, "promote": 1.0, "demote": 0.0, "step": 0.0, "max_falls": 1.0, "assist_until": 1.0}
+    return {"start": level, "promote": 1.0, "demote": 0.0, "step": 0.0, "max_falls": 1.0, "assist_until": 1.0,
+            "disturb_until": None}
 
 
 class Curriculum:
@@ -65,6 +69,8 @@ class Curriculum:
             )
         except KeyError as e:
             raise ConfigError(f"config key 'env.curriculum.{e.args[0]}' is missing") from None
+        # runs saved before the disturbance deadline existed had none
+        self.disturb_until = None if c.get("disturb_until") is None else float(c["disturb_until"])
         self.episode_steps = int(episode_steps)
         self._falls = 0
         self._env_steps = 0
@@ -75,6 +81,11 @@ class Curriculum:
             raise ConfigError(f"config key 'env.curriculum.step' must lie in [0, 1], got {self.step}")
         if not 0.0 < self.assist_until <= 1.0:
             raise ConfigError(f"config key 'env.curriculum.assist_until' must lie in (0, 1], got {self.assist_until}")
+        if self.disturb_until is not None and not self.assist_until < self.disturb_until <= 1.0:
+            raise ConfigError(
+                f"config key 'env.curriculum.disturb_until' must lie in (assist_until = {self.assist_until:g}, 1] "
+                f"or be null, got {self.disturb_until}"
+            )
         if not 0.0 <= self.level <= MAX_LEVEL:
             raise ConfigError(f"config key 'env.curriculum.start' must lie in [0, {MAX_LEVEL:g}], got {self.level}")
         self._sums = np.zeros(2)
@@ -106,8 +117,7 @@ class Curriculum:
 
     def update(self, progress: float = 0.0) -> float:
         """Close the measurement window (one iteration), move the level, return it. ``progress`` in [0, 1] is the
-        share of the training budget spent: the assist is withdrawn by ``assist_until`` of it whatever the tracking
-        (level >= progress / assist_until), so a run that has not earned it by then learns to balance unaided."""
+        share of the training budget spent; the deadlines floor the level (``floor``) whatever the tracking."""
         means = np.where(self._counts > 0, self._sums / np.maximum(self._counts, 1), np.nan)
         self.lin_ratio, self.yaw_ratio = float(means[0]), float(means[1])
         self.fall_rate = self._falls * self.episode_steps / self._env_steps if self._env_steps else float("nan")
@@ -120,8 +130,17 @@ class Curriculum:
                 self.level = max(0.0, self.level - self.step)
             elif score >= self.promote:
                 self.level = min(MAX_LEVEL, self.level + self.step)
-        self.level = max(self.level, min(1.0, progress / self.assist_until))
+        self.level = max(self.level, self.floor(progress))
         return self.level
+
+    def floor(self, progress: float) -> float:
+        """The least level at ``progress``: rises linearly to 1 (no assist) at ``assist_until``, so a run that has
+        not earned it learns to balance unaided, then to 2 (full disturbance) at ``disturb_until``, so a run that
+        falls too often to be promoted still meets payloads, arm motion and pushes."""
+        unaided = min(1.0, progress / self.assist_until)
+        if self.disturb_until is None or progress <= self.assist_until:
+            return unaided
+        return 1.0 + min(1.0, (progress - self.assist_until) / (self.disturb_until - self.assist_until))
 
     def stats(self) -> dict[str, float]:
         return {"tracking_lin": self.lin_ratio, "tracking_yaw": self.yaw_ratio, "fall_rate": self.fall_rate,
