@@ -397,8 +397,10 @@ def test_end_to_end_lockstep_run_writes_the_report(exports, suite_file, tmp_path
     # speed is measured by the sim2sim report and docs, not asserted in a unit test (the machine may be busy)
     assert sim["mode"] == "lockstep" and sim["privileged_from_sim"] and sim["realtime_factor"] > 0
     assert sim["world"]["physics"]["dt"] == 0.001 and sim["world"]["substeps"] == 20
+    # every process's CPU is accounted per tick: sim servers, planners and the private Redis the script started
+    assert sim["cpu_s"] > 0 and rep["sim2sim"]["planner"]["cpu_s"] > 0 and rep["sim2sim"]["redis_cpu_s"] > 0
     md = (out / "report.md").read_text()
-    assert "| stand |" in md and "real time" in md
+    assert "| stand |" in md and "real time" in md and "CPU per control tick" in md
     ticks = (out / "sim_ticks.csv").read_text().splitlines()
     cols = ticks[0].split(",")
     prims = {line.split(",")[cols.index("primitive")] for line in ticks[1:]}

@@ -294,6 +294,7 @@ class SuitePlayer(Planner):
                  + (f", shard {self.args.shard[0]} of {self.args.shard[1]}" if self.args.shard[1] > 1 else ""))
         results = []
         t0 = time.monotonic()
+        self.cpu0 = time.process_time()
         jobs = shard_jobs(suites, seeds, *self.args.shard)
         try:
             for suite, sc, k in jobs:
@@ -322,7 +323,8 @@ class SuitePlayer(Planner):
             "suites": [{"name": s.name, "path": str(s.path), "scenarios": [sc.name for sc in s.scenarios]} for s in suites],
             "results": results,
             "planner": {"src": self.src, "rejected_states": self.rejected, "reset_resends": self.reset_resends,
-                        "states_missed": self.states_missed, "heartbeats": self.heartbeats, "redis": self.link.stats()},
+                        "states_missed": self.states_missed, "heartbeats": self.heartbeats, "redis": self.link.stats(),
+                        "cpu_s": round(time.process_time() - self.cpu0, 3)},
         }
         if self.out:
             write_text(self.out / "cmd_results.json", json.dumps(out, indent=1))

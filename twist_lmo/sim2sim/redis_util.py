@@ -120,6 +120,16 @@ class LocalRedis:
         self.stop()
         raise RedisUnavailable(f"redis-server on port {self.port} did not answer within {timeout:g} s")
 
+    def cpu_s(self) -> float | None:
+        """The server's CPU seconds so far (user + system, from INFO cpu); None when it does not answer."""
+        try:
+            client = redis.Redis(host="127.0.0.1", port=self.port, socket_timeout=0.5)
+            info = client.info("cpu")
+            client.close()
+            return float(info["used_cpu_user"]) + float(info["used_cpu_sys"])
+        except (redis.RedisError, KeyError, ValueError):
+            return None
+
     def stop(self) -> None:
         if self.proc is not None and self.proc.poll() is None:
             self.proc.terminate()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 from collections import defaultdict
 from pathlib import Path
 
@@ -96,6 +97,19 @@ def comparison_table(report: dict, other: dict, other_label: str) -> str:
     return "\n".join(lines)
 
 
+def cpu_per_tick(report: dict) -> dict[str, float]:
+    """CPU milliseconds (user + system) per control tick of the sim servers, the planners and the private Redis
+    (where the run started one): what the machine spends per tick, the bound on lockstep speed."""
+    s2s = report["sim2sim"]
+    ticks = s2s["sim"].get("counts", {}).get("ticks", 0)
+    if not ticks or "cpu_s" not in s2s["sim"]:
+        return {}
+    parts = {"sim server": s2s["sim"]["cpu_s"], "planner": s2s["planner"].get("cpu_s"), "Redis": s2s.get("redis_cpu_s")}
+    out = {k: v * 1e3 / ticks for k, v in parts.items() if v is not None}
+    out["total"] = sum(out.values())
+    return out
+
+
 def summary_lines(report: dict) -> list[str]:
     s = report["sim2sim"]["sim"]
     pl = report["sim2sim"]["planner"]
@@ -123,6 +137,13 @@ def summary_lines(report: dict) -> list[str]:
             f"- real time: **{rt['deadline_misses']} deadline misses of {rt['ticks']} ticks ({100 * rt['miss_fraction']:.3f}%)**, "
             f"{rt['skipped_ticks']} ticks skipped; tick start jitter p50 {rt['start_jitter_ms']['p50']} ms, p99 {rt['start_jitter_ms']['p99']} ms, "
             f"max {rt['start_jitter_ms']['max']} ms"
+        )
+    cpu = cpu_per_tick(report)
+    if cpu:
+        lines.append(
+            "- CPU per control tick: " + ", ".join(f"{k} {v:.3f} ms" for k, v in cpu.items() if k != "total")
+            + f" = **{cpu['total']:.3f} ms**; on {os.cpu_count()} cores that bounds the speed at "
+            f"x{os.cpu_count() * s['control_dt'] * 1e3 / cpu['total']:.1f} real time"
         )
     if s.get("answer_ms"):
         lines.append(f"- lockstep: state published → its command received in p50 {s['answer_ms']['p50']} ms, p99 {s['answer_ms']['p99']} ms "
@@ -264,6 +285,7 @@ def merge_cmd_results(parts: list[dict]) -> dict:
             "rejected_states": _sum_counts([p.get("rejected_states", {}) for p in planners]),
             "states_missed": sum(p.get("states_missed", 0) for p in planners),
             "redis": merge_redis([p.get("redis", {}) for p in planners]),
+            "cpu_s": round(sum(p.get("cpu_s", 0.0) for p in planners), 3),
         },
     }
 
@@ -281,6 +303,7 @@ def merge_sim_summaries(parts: list[dict]) -> dict:
     out["wall_s"] = max(p["wall_s"] for p in parts)
     out["realtime_factor"] = round(out["sim_s"] / out["wall_s"], 2) if out["wall_s"] else None
     out["realtime_factor_per_worker"] = [p["realtime_factor"] for p in parts]
+    out["cpu_s"] = round(sum(p.get("cpu_s", 0.0) for p in parts), 3)
     for key in ("policy_ms", "physics_ms", "work_ms", "answer_ms"):
         if all(key in p for p in parts):
             out[key] = {k: max(p[key][k] for p in parts) for k in parts[0][key]}

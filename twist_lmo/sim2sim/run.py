@@ -211,6 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     procs: list[tuple[subprocess.Popen, subprocess.Popen]] = []
     t0 = time.monotonic()
     note = ""
+    redis_cpu = None
     try:
         if args.redis_url:
             url = args.redis_url
@@ -268,6 +269,7 @@ def main(argv: list[str] | None = None) -> int:
             _stop(cmd)
             _stop(sim)
         if server is not None:
+            redis_cpu = server.cpu_s()
             server.close()
 
     wdirs = [out] if workers == 1 else [out / f"w{w}" for w in range(workers)]
@@ -283,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
     expected = [{"name": s.name, "path": str(s.path), "scenarios": [sc.name for sc in s.scenarios]} for s in suites]
     report = R.build_report(cmd_res, sim_sum, expected, note)
     report["sim2sim"].update({"exported": str(exported), "mode": mode, "workers": workers, "nice": args.nice, "rt_priority": args.rt_priority,
-                              "total_wall_s": round(time.monotonic() - t0, 2)})
+                              "total_wall_s": round(time.monotonic() - t0, 2), "redis_cpu_s": redis_cpu})
     plots, why = ([], "plots off") if args.no_plots else R.plot(out)
     if why:
         report["sim2sim"]["plots"] = why

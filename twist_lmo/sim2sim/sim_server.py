@@ -103,7 +103,9 @@ class SimServer:
         self.misses = 0
         self.skipped_ticks = 0
         self.first_reset_wall: float | None = None
+        self.first_reset_cpu = 0.0
         self.stepped_wall = 0.0
+        self.stepped_cpu = 0.0  # this process's CPU seconds (user + system) over the same span
         self._last_state: bytes | None = None
         self._unsent = False
         self._dropped_answer = False
@@ -210,6 +212,7 @@ class SimServer:
             self.counts["resets"] += 1
             if self.first_reset_wall is None:
                 self.first_reset_wall = time.monotonic()
+                self.first_reset_cpu = time.process_time()
             self.log(f"episode {self.episode}: {msg['scenario']} (seed {msg['seed']})")
             self.robot = self.world.robot_state()
             self.publish(None, -1, self.stand)
@@ -439,7 +442,7 @@ class SimServer:
         except Down:
             return
         self.publish("missing", -1, self.stand)
-        t_start = time.monotonic()
+        t_start, cpu_start = time.monotonic(), time.process_time()
         if self.realtime:
             self._run_realtime()
         else:
@@ -458,6 +461,7 @@ class SimServer:
                 self.step()
         end = time.monotonic()
         self.stepped_wall = end - (self.first_reset_wall or t_start)
+        self.stepped_cpu = time.process_time() - (self.first_reset_cpu or cpu_start)
 
     def _run_realtime(self) -> None:
         period = self.dt
@@ -509,6 +513,7 @@ class SimServer:
             "sim_s": round(sim_s, 3),
             "wall_s": round(self.stepped_wall, 3),
             "realtime_factor": round(sim_s / self.stepped_wall, 2) if self.stepped_wall > 0 else None,
+            "cpu_s": round(self.stepped_cpu, 3),
             "policy_ms": {"p50": _pct(t["policy_ms"], 50), "p99": _pct(t["policy_ms"], 99)},
             "physics_ms": {"p50": _pct(t["physics_ms"], 50), "p99": _pct(t["physics_ms"], 99)},
             "work_ms": {"p50": _pct(t["work_ms"], 50), "p99": _pct(t["work_ms"], 99), "max": _pct(t["work_ms"], 100)},
