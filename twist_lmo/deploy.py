@@ -495,17 +495,17 @@ class LmoController:
             self.heading_goal[self.first] = yaw[self.first]
             _, heading_error = advance_heading_goal(self.heading_goal, yaw, np.where(self.first, 0.0, self.reference[:, 2]), self.spec)
             self.heading_goal = yaw + heading_error  # (the goal integrates the reference of the previous tick, as in training)
-        later = ~self.first
-        if later.any():
-            self.phase[later] = np.mod(self.phase[later] + self.dt / self.gait_period, 1.0)
-            self.reference[later] = shape_reference(self.reference[later], u[later], self.spec)
-        self.first[:] = False
-        angle = 2 * np.pi * self.phase
+        # robots past their first tick advance the clock and shape the reference (np.where: cheaper than masks here)
+        first = self.first
+        self.phase = np.where(first, self.phase, np.mod(self.phase + self.dt / self.gait_period, 1.0))
+        self.reference = np.where(first[:, None], self.reference, shape_reference(self.reference, u, self.spec))
+        self.first = np.zeros(self.batch, bool)
+        angle = 2 * np.pi * self.phase[:, None]
         parts = {
             "command": u,
             "reference": self.reference,
             "heading_error": (self.heading_goal - yaw)[:, None] if self.needs_yaw else None,
-            "gait_clock": np.stack([np.sin(angle), np.cos(angle)], axis=1),
+            "gait_clock": np.concatenate([np.sin(angle), np.cos(angle)], axis=1),
             "base_ang_vel": gyro,
             "projected_gravity": grav,
             "joint_pos_rel": q - self.default_joint_pos,

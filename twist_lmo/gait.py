@@ -36,6 +36,7 @@ SWING_PATTERN = np.array([-1.0, 0.0, 0.0, 2.0, -1.0, 0.0])
 # Per leg: the squat flexion, with the hip flexed 0.3 more so the torso leans forward (see above).
 SQUAT_PATTERN = np.array([-1.3, 0.0, 0.0, 2.0, -1.0, 0.0])
 SQUAT_LEAN = 0.3  # torso pitch per unit of squat flexion, forward (what keeps the soles flat)
+_LEFT_RIGHT = np.array([1.0, -1.0])  # the left leg swings while sin(2 pi phase) > 0, the right while it is < 0
 
 
 @dataclass(frozen=True)
@@ -96,8 +97,7 @@ class GaitPrior:
     def leg_offsets(self, phase: np.ndarray, envelope: np.ndarray, drop: np.ndarray | None = None) -> np.ndarray:
         """(N, 12) leg target offsets, LEG_JOINTS order, for gait phases (N,), envelopes (N,) and squat drops (N,),
         the reference height's distance below the stand height."""
-        wave = np.sin(2 * np.pi * phase)
-        swing = np.stack([np.maximum(wave, 0.0), np.maximum(-wave, 0.0)], axis=1)  # (N, 2): left, right
+        swing = np.maximum(np.sin(2 * np.pi * phase)[:, None] * _LEFT_RIGHT, 0.0)  # (N, 2): left, right
         gain = (self.amplitude * envelope)[:, None] * swing
         offsets = gain[:, :, None] * SWING_PATTERN[None, None, :]
         if drop is not None and self.leg_length > 0:

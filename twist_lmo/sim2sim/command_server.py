@@ -143,7 +143,8 @@ class Planner:
                 return r.blpop([self.keys.state], timeout=timeout)
             p = r.pipeline(transaction=False)
             p.rpush(self.keys.cmd, self.outbox)
-            p.ltrim(self.keys.cmd, -P.LIST_CAP, -1)
+            if self.seq % P.TRIM_EVERY == 0:
+                p.ltrim(self.keys.cmd, -P.LIST_CAP, -1)
             p.blpop([self.keys.state], timeout=timeout)
             item = p.execute()[-1]
             self.outbox = None

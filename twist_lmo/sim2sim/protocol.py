@@ -22,6 +22,7 @@ PROTOCOL_VERSION = 1
 MAX_MESSAGE_BYTES = 8192  # default size limit of one message
 MAX_SEQ = 2**53 - 1  # JSON-safe integer
 LIST_CAP = 256  # newest entries kept in a Redis list when the reader is gone
+TRIM_EVERY = 16  # per-tick pushes trim their list once per this many messages: a list holds < LIST_CAP + TRIM_EVERY
 
 REASONS = (
     "oversized",  # more bytes than the limit (checked before parsing)

@@ -332,7 +332,8 @@ class SimServer:
 
     def _state_ops(self, p, raw: bytes) -> None:
         p.rpush(self.keys.state, raw)
-        p.ltrim(self.keys.state, -P.LIST_CAP, -1)
+        if self.seq % P.TRIM_EVERY == 0:
+            p.ltrim(self.keys.state, -P.LIST_CAP, -1)
         p.set(self.keys.state_latest, raw)
 
     def _push_state(self) -> None:

@@ -351,12 +351,12 @@ class World:
             "planar_speed": float(np.hypot(lin_body[0], lin_body[1])),
             "yaw_rate": float(w_body[2]),
             "height": float(pos[2]),
-            "com_xy": [float(x) for x in d.subtree_com[self.root_body, :2]],
-            "torso_ang_vel": [float(x) for x in d.cvel[self.torso_body, :3]],
+            "com_xy": d.subtree_com[self.root_body, :2].tolist(),
+            "torso_ang_vel": d.cvel[self.torso_body, :3].tolist(),
             "touchdowns": touchdowns,
-            "contact": [bool(contact[0]), bool(contact[1])],
+            "contact": contact.tolist(),
             "fell": fell,
-            "quat": [float(x) for x in quat],
+            "quat": quat.tolist(),
         }
 
     def describe(self) -> dict:
