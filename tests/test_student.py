@@ -210,7 +210,7 @@ def test_dagger_dataset_respects_its_bound_and_keeps_failure_states():
         ds.add(*_rollout(4, 4, fail_envs=[0, 1, 2, 3], value=float(it)), iteration=it)
     assert ds.segment_failure().sum() <= 10 and ds.num_samples == 40
     ds.add(*_rollout(4, 4, value=99.0), iteration=12)
-    assert ds.segment_failure().sum() >= 5  # the protected budget survives non-failure data
+    assert ds.segment_failure().sum() == 5  # new data replaces the excess failures; the protected budget survives
     assert 0 not in ds.iteration[: ds.size][ds.segment_failure()].tolist()  # the oldest failures went first
     # a memory bound caps the capacity too
     assert AggregatedDataset({"policy": 1000}, 12, seg_len=24, capacity_samples=10**9, max_mb=1, keep_failure_fraction=0.5).capacity < 20

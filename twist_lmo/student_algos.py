@@ -180,9 +180,11 @@ class AggregatedDataset:
     """DAgger's aggregate: rollout segments (one env × ``seg_len`` steps) of student observations, teacher labels,
     episode ends and failure flags, bounded to ``capacity`` segments.
 
-    Adding beyond the bound evicts old segments in this order: segments without failure states (at random, so every
-    earlier iteration keeps a share), then failure segments beyond ``keep_failure_fraction`` of the capacity (oldest
-    first), then the remaining failure segments (oldest first). Recurrent students also store the actor's hidden
+    Adding beyond the bound evicts old segments in this order: failure segments beyond ``keep_failure_fraction`` of
+    the capacity (oldest first), then segments without failure states (at random, so every earlier iteration keeps a
+    share), then the protected failure segments (oldest first). Failures are kept preferentially but hold at most
+    that share against new data. (With non-failure segments always evicted first, s11's aggregate was 88 % failure
+    segments while 3 % of its rollout steps failed.) Recurrent students also store the actor's hidden
     state at each segment's first step (R2D2's "stored state"); after an episode end inside a segment it is zero.
     """
 
@@ -246,7 +248,7 @@ class AggregatedDataset:
         budget = int(self.keep_failure_fraction * self.capacity)
         protected, excess = fail_idx[:budget], fail_idx[budget:]
         oldest_first = lambda idx: idx.flip(0)  # noqa: E731 (fail_idx is newest first)
-        return torch.cat([non_fail, oldest_first(excess), oldest_first(protected)])
+        return torch.cat([oldest_first(excess), non_fail, oldest_first(protected)])
 
     def add(
         self,
