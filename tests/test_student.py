@@ -71,7 +71,7 @@ def test_schedule_is_an_explicit_function_of_the_iteration():
 @pytest.fixture(scope="module")
 def rlbc_run(logs):
     bc = ["student.bc.start=1.0", "student.bc.floor=0.2", "student.bc.hold_iterations=1", "student.bc.decay_iterations=2", "student.bc.shape=linear"]
-    assert run_student("s_rlbc", "train.max_iterations=3", *bc) == 0
+    assert run_student("s_rlbc", "student.algo=rlbc", "train.max_iterations=3", *bc) == 0
     return logs / "s_rlbc"
 
 
@@ -130,7 +130,7 @@ def test_recurrent_students_dagger_distill_and_periodic_eval(logs, capsys):
                        "student.dagger.num_updates=2") == 0
     assert run_student("s_distill", "student.algo=distill", "train.max_iterations=2") == 0
     # a recurrent rlbc student evaluated during training (its rollout hidden state survives the evaluation)
-    assert run_student("s_gru", "student.policy=gru", "train.max_iterations=3", "train.eval_interval=1", f"train.eval_suite={logs / 'stand.yaml'}",
+    assert run_student("s_gru", "student.algo=rlbc", "student.policy=gru", "train.max_iterations=3", "train.eval_interval=1", f"train.eval_suite={logs / 'stand.yaml'}",
                        "train.eval_seeds=1") == 0
     assert (logs / "s_gru" / "eval" / "history.csv").is_file() and (logs / "s_gru" / "model_2.pt").is_file()
     assert "critic initialised from teacher tinyteacher model_0.pt" in capsys.readouterr().out
