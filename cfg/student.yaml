@@ -30,7 +30,7 @@ train:
       learning_rate: 5.0e-4
 
 student:
-  algo: rlbc                        # rlbc (PPO + BC, TWIST-style) | dagger (aggregated dataset) | distill (rsl-rl Distillation)
+  algo: dagger                      # dagger (aggregated dataset) | rlbc (PPO + BC, TWIST-style) | distill (rsl-rl Distillation)
   policy: mlp                       # mlp | gru | lstm
   rnn: {rnn_hidden_dim: 128, rnn_num_layers: 1, hidden_dims: [128, 128]}
   env_from_teacher: true

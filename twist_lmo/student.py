@@ -6,8 +6,9 @@ into ``logs/<expid>/`` like the teacher (config.yaml, schema.json, model_<iter>.
 ``teacher.json`` (the teacher run and pinned checkpoint) and ``student.csv`` (BC weight / beta / losses per
 iteration). Re-running an existing expid resumes it from its latest checkpoint, with the same teacher checkpoint.
 
-Algorithms (``student.algo``): ``rlbc`` (PPO + scheduled BC toward the teacher on the student's states, default),
-``dagger`` (aggregated, bounded, failure-preferring dataset), ``distill`` (rsl-rl's on-policy Distillation).
+Algorithms (``student.algo``): ``dagger`` (aggregated, bounded, failure-preferring dataset; default since session 4,
+docs/student.md), ``rlbc`` (PPO + scheduled BC toward the teacher on the student's states), ``distill`` (rsl-rl's
+on-policy Distillation).
 
 The env config is the teacher's saved env section, then the ``env`` keys of cfg/student.yaml, then command-line
 overrides (``student.env_from_teacher``); a setup the teacher cannot serve (other robot/MJCF, joint order, action

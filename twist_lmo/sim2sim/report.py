@@ -142,8 +142,9 @@ def summary_lines(report: dict) -> list[str]:
     if cpu:
         lines.append(
             "- CPU per control tick: " + ", ".join(f"{k} {v:.3f} ms" for k, v in cpu.items() if k != "total")
-            + f" = **{cpu['total']:.3f} ms**; on {os.cpu_count()} cores that bounds the speed at "
-            f"x{os.cpu_count() * s['control_dt'] * 1e3 / cpu['total']:.1f} real time"
+            + f" = **{cpu['total']:.3f} ms**"
+            + (f"; on {os.cpu_count()} cores that bounds the speed at x{os.cpu_count() * s['control_dt'] * 1e3 / cpu['total']:.1f} real time"
+               if s.get("mode") == "lockstep" else " (real time: includes each process's wake-ups between ticks)")
         )
     if s.get("answer_ms"):
         lines.append(f"- lockstep: state published → its command received in p50 {s['answer_ms']['p50']} ms, p99 {s['answer_ms']['p99']} ms "
