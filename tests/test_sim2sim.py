@@ -169,6 +169,17 @@ def _bad_commands(good: dict, limits: P.Limits) -> dict[str, bytes]:
     }
 
 
+def test_capped_lists_stay_bounded_when_one_message_is_pushed_again_and_again(redis_server):
+    r = redis.Redis.from_url(redis_server.url)
+    for pushes in range(1, 3 * P.LIST_CAP):  # a sim re-publishing one state (same seq) while it waits for a planner
+        p = r.pipeline(transaction=False)
+        P.rpush_capped(p, "capped:test", b"same state", pushes)
+        p.execute()
+        assert r.llen("capped:test") < P.LIST_CAP + P.TRIM_EVERY
+    r.delete("capped:test")
+    r.close()
+
+
 def test_every_kind_of_bad_message_is_refused_with_its_reason(exports):
     facts = load_facts(exports["student"])
     limits = P.Limits.from_facts(facts)

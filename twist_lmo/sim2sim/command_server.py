@@ -77,6 +77,7 @@ class Planner:
         self.mode: str | None = None
         self.sim_src: str | None = None
         self.outbox: bytes | None = None  # a command sent with the next state read
+        self.cmd_pushes = 0  # pushes to the command list, for its trim (protocol.rpush_capped)
 
     def upper_targets(self, deviation: np.ndarray | None) -> np.ndarray | None:
         """Absolute upper-body targets (export's order) from a deviation in UPPER_JOINTS order, clipped to range."""
@@ -94,8 +95,7 @@ class Planner:
 
         def op(r):
             p = r.pipeline(transaction=False)
-            p.rpush(key, raw)
-            p.ltrim(key, -P.LIST_CAP, -1)
+            P.rpush_capped(p, key, raw)
             return p.execute()
 
         if blocking:
@@ -142,9 +142,8 @@ class Planner:
             if self.outbox is None:
                 return r.blpop([self.keys.state], timeout=timeout)
             p = r.pipeline(transaction=False)
-            p.rpush(self.keys.cmd, self.outbox)
-            if self.seq % P.TRIM_EVERY == 0:
-                p.ltrim(self.keys.cmd, -P.LIST_CAP, -1)
+            self.cmd_pushes += 1
+            P.rpush_capped(p, self.keys.cmd, self.outbox, self.cmd_pushes)
             p.blpop([self.keys.state], timeout=timeout)
             item = p.execute()[-1]
             self.outbox = None

@@ -22,7 +22,16 @@ PROTOCOL_VERSION = 1
 MAX_MESSAGE_BYTES = 8192  # default size limit of one message
 MAX_SEQ = 2**53 - 1  # JSON-safe integer
 LIST_CAP = 256  # newest entries kept in a Redis list when the reader is gone
-TRIM_EVERY = 16  # per-tick pushes trim their list once per this many messages: a list holds < LIST_CAP + TRIM_EVERY
+TRIM_EVERY = 16  # per-tick pushes trim their list once per this many pushes: a list holds < LIST_CAP + TRIM_EVERY
+
+
+def rpush_capped(pipe, key: str, raw: bytes, pushes: int = 0) -> None:
+    """Queue RPUSH ``raw`` onto the list ``key`` in a redis pipeline, and LTRIM it to the newest LIST_CAP when
+    ``pushes`` (the writer's own count of pushes to that list) is a multiple of TRIM_EVERY; 0 trims every time.
+    (Counting pushes, not message sequence numbers: a re-published message keeps its seq but still lengthens the list.)"""
+    pipe.rpush(key, raw)
+    if pushes % TRIM_EVERY == 0:
+        pipe.ltrim(key, -LIST_CAP, -1)
 
 REASONS = (
     "oversized",  # more bytes than the limit (checked before parsing)

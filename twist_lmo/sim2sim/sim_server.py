@@ -107,6 +107,7 @@ class SimServer:
         self.stepped_wall = 0.0
         self.stepped_cpu = 0.0  # this process's CPU seconds (user + system) over the same span
         self._last_state: bytes | None = None
+        self._state_pushes = 0  # pushes to the state list, for its trim (protocol.rpush_capped)
         self._unsent = False
         self._dropped_answer = False
         self._needs_repair = False
@@ -331,9 +332,8 @@ class SimServer:
             self._unsent = True  # goes out with the wait for its answer (gather_lockstep)
 
     def _state_ops(self, p, raw: bytes) -> None:
-        p.rpush(self.keys.state, raw)
-        if self.seq % P.TRIM_EVERY == 0:
-            p.ltrim(self.keys.state, -P.LIST_CAP, -1)
+        self._state_pushes += 1
+        P.rpush_capped(p, self.keys.state, raw, self._state_pushes)
         p.set(self.keys.state_latest, raw)
 
     def _push_state(self) -> None:
