@@ -496,10 +496,9 @@ class LmoController:
             _, heading_error = advance_heading_goal(self.heading_goal, yaw, np.where(self.first, 0.0, self.reference[:, 2]), self.spec)
             self.heading_goal = yaw + heading_error  # (the goal integrates the reference of the previous tick, as in training)
         # robots past their first tick advance the clock and shape the reference (np.where: cheaper than masks here)
-        first = self.first
-        self.phase = np.where(first, self.phase, np.mod(self.phase + self.dt / self.gait_period, 1.0))
-        self.reference = np.where(first[:, None], self.reference, shape_reference(self.reference, u, self.spec))
-        self.first = np.zeros(self.batch, bool)
+        self.phase = np.where(self.first, self.phase, np.mod(self.phase + self.dt / self.gait_period, 1.0))
+        self.reference = np.where(self.first[:, None], self.reference, shape_reference(self.reference, u, self.spec))
+        self.first[:] = False
         angle = 2 * np.pi * self.phase[:, None]
         parts = {
             "command": u,

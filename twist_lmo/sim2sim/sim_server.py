@@ -103,7 +103,7 @@ class SimServer:
         self.misses = 0
         self.skipped_ticks = 0
         self.first_reset_wall: float | None = None
-        self.first_reset_cpu = 0.0
+        self.first_reset_cpu: float | None = None
         self.stepped_wall = 0.0
         self.stepped_cpu = 0.0  # this process's CPU seconds (user + system) over the same span
         self._last_state: bytes | None = None

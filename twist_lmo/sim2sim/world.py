@@ -346,7 +346,7 @@ class World:
         self.prev_contact = contact
         fell = bool(pos[2] < self.min_height or grav[2] > -np.cos(self.max_tilt))
         return {
-            "xy": [float(pos[0]), float(pos[1])],
+            "xy": pos[:2].tolist(),
             "yaw": float(yaw_of(rot)),
             "planar_speed": float(np.hypot(lin_body[0], lin_body[1])),
             "yaw_rate": float(w_body[2]),
