@@ -35,6 +35,11 @@ student:
   rnn: {rnn_hidden_dim: 128, rnn_num_layers: 1, hidden_dims: [128, 128]}
   env_from_teacher: true
   init_critic_from_teacher: true    # rlbc: when the critic's inputs and model match the teacher's
+  estimator:                        # dagger + mlp: the actor regresses these privileged terms from its own inputs and
+    enabled: false                  #   sees the estimate (twist_lmo/estimator.py); the MSE enters DAgger's loss
+    terms: [base_lin_vel]
+    hidden_dims: [128, 64]
+    weight: 1.0
 
   bc:                               # rlbc: weight of MSE(student mean action, teacher action) on the student's states,
     start: 1.0                      #   an explicit function of the iteration (no compounding decay), logged per iteration

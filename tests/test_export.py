@@ -26,6 +26,7 @@ KINDS = {
     "teacher_mlp": [],  # actor on [policy, privileged]
     "student_history": [*STUDENT, "env.short_history_length=5"],
     "student_gru": [*STUDENT, *RNN, "train.runner.actor.rnn_type=gru"],
+    "student_estimator": [*STUDENT, "train.runner.actor.class_name=twist_lmo.estimator:VelocityEstimatorMLP", "train.runner.actor.estimate_dim=3"],
     "teacher_lstm": [*RNN, "train.runner.actor.rnn_type=lstm", "train.runner.actor.rnn_num_layers=2"],
 }
 SHORT_SUITE = """
@@ -82,7 +83,7 @@ def test_parity_for_each_policy_kind(exports, kind):
     layout = [e["name"] for e in meta["state"]["layout"]]
     hist = 5 if kind == "student_history" else 0
     assert meta["observation"]["history_length"] == hist
-    assert layout == {"teacher_mlp": ["started"], "student_history": ["started", "history"], "student_gru": ["started", "rnn_h"],
+    assert layout == {"teacher_mlp": ["started"], "student_history": ["started", "history"], "student_gru": ["started", "rnn_h"], "student_estimator": ["started"],
                       "teacher_lstm": ["started", "rnn_h", "rnn_c"]}[kind]
     assert ("privileged" in meta["observation"]["groups"]) == kind.startswith("teacher")
     assert meta["model"]["rnn_type"] == {"student_gru": "gru", "teacher_lstm": "lstm"}.get(kind)

@@ -18,6 +18,7 @@ from tensordict import TensorDict
 from twist_lmo import runs
 from twist_lmo.config import PROJECT_ROOT, ConfigError, load_config
 from twist_lmo.env import LmoEnv
+from twist_lmo.estimator import ESTIMATE_TARGET, VelocityEstimatorMLP, target_columns
 from twist_lmo.policy import load_actor
 from twist_lmo.student import StudentVecEnv, TeacherPolicyView, load_teacher, main, teacher_ref
 from twist_lmo.student_algos import AggregatedDataset, Schedule, failure_flags
@@ -123,6 +124,55 @@ def test_dagger_end_to_end_beta_schedule_bound_and_failures(logs):
     saved = torch.load(logs / "s_dagger" / "dagger_dataset.pt", weights_only=False)
     assert saved["size"] * saved["seg_len"] <= 480
     assert load_actor("s_dagger").obs_groups == ["policy"]
+
+
+def test_dagger_student_with_a_velocity_estimator_learns_it_and_still_sees_only_policy(logs):
+    assert run_student("s_est", "student.estimator.enabled=true", "train.max_iterations=3", "student.dagger.num_updates=20") == 0
+    rows = student_csv(logs / "s_est")
+    est = [float(r["loss_estimate"]) for r in rows]
+    assert len(est) == 3 and all(np.isfinite(est)) and min(est) > 0  # logged per iteration (learning: the test below)
+    saved = torch.load(logs / "s_est" / "dagger_dataset.pt", weights_only=False)
+    assert saved["obs"][ESTIMATE_TARGET].shape[-1] == 3  # the target is aggregated with the states
+    actor = load_actor("s_est")
+    assert actor.obs_groups == ["policy"] and isinstance(actor.model, VelocityEstimatorMLP)
+    schema = actor.schema
+    cols = target_columns(schema["privileged"], ["base_lin_vel"])
+    assert len(cols) == 3 == actor.model.estimate_dim
+    n = 4
+    pol = torch.randn(n, schema["policy"].size)
+    extra = {"privileged": torch.randn(n, schema["privileged"].size), ESTIMATE_TARGET: torch.randn(n, 3)}
+    with torch.inference_mode():
+        a = actor.model(TensorDict({"policy": pol}, batch_size=[n]))
+        b = actor.model(TensorDict({"policy": pol, **extra}, batch_size=[n]))
+    assert torch.equal(a, b)  # the target is a label, never an input
+
+
+def test_estimator_is_trained_by_its_own_loss_only():
+    obs = TensorDict({"policy": torch.randn(256, 10), ESTIMATE_TARGET: torch.zeros(256, 3)}, batch_size=[256])
+    obs[ESTIMATE_TARGET] = obs["policy"][:, :3] * 0.5 - obs["policy"][:, 3:6]  # a function of the inputs
+    model = VelocityEstimatorMLP(obs, {"actor": ["policy"]}, "actor", 12, estimate_dim=3, estimator_dims=[32], hidden_dims=[32])
+    model(obs).pow(2).sum().backward()  # an action loss alone does not reach the estimator
+    assert all(p.grad is None or not p.grad.any() for p in model.estimator.parameters())
+    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
+    losses = []
+    for _ in range(150):
+        model(obs)
+        loss = model.estimate_loss(obs)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.1 * losses[0]
+    with pytest.raises(RuntimeError, match="estimate_target"):
+        model.estimate_loss(TensorDict({ESTIMATE_TARGET: torch.zeros(5, 3)}, batch_size=[5]))
+
+
+def test_estimator_with_another_algorithm_or_unknown_term_is_refused(logs, capsys):
+    assert run_student("s_bad", "student.estimator.enabled=true", "student.algo=rlbc") == 2
+    assert "student.estimator.enabled needs student.algo=dagger and student.policy=mlp (got rlbc, mlp)" in capsys.readouterr().err
+    assert run_student("s_bad", "student.estimator.enabled=true", "student.estimator.terms=[base_speed]") == 2
+    assert "student.estimator.terms ['base_speed'] are not terms of the 'privileged' group" in capsys.readouterr().err
+    assert not (logs / "s_bad").exists()
 
 
 def test_recurrent_students_dagger_distill_and_periodic_eval(logs, capsys):

@@ -80,6 +80,8 @@ class DeployGraph(nn.Module):
         self.register_buffer("priv_clip", torch.tensor(priv.vector("clip") if priv else np.zeros(0), dtype=torch.float32))
         self.normalizer = copy.deepcopy(m.obs_normalizer).cpu()
         self.mlp = copy.deepcopy(m.mlp).cpu()
+        # twist_lmo.estimator: the actor MLP reads [z, estimate(z)]
+        self.estimator = copy.deepcopy(m.estimator).cpu() if hasattr(m, "estimate_loss") else None
         self.head = m.distribution.as_deterministic_output_module() if m.distribution is not None else nn.Identity()
         self.rnn_type = None
         self.L = self.Hd = 0
@@ -151,6 +153,8 @@ class DeployGraph(nn.Module):
                 y, h2 = self.rnn(z.unsqueeze(0), h)
                 pieces.append(h2.transpose(0, 1).reshape(-1, n))
             z = y.squeeze(0)
+        if self.estimator is not None:
+            z = torch.cat([z, self.estimator(z)], dim=-1)
         a = self.head(self.mlp(z))
         a = torch.clamp(a, -self.action_clip, self.action_clip)
         targets = torch.maximum(torch.minimum(self.default_leg + self.action_scale * a, self.target_hi), self.target_lo)

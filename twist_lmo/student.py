@@ -31,6 +31,7 @@ from tensordict import TensorDict
 
 from twist_lmo.config import CFG_DIR, ConfigError, get, load_config, load_yaml, merge, parse_override
 from twist_lmo.env import LmoEnv, build_schema
+from twist_lmo.estimator import ESTIMATE_TARGET, target_columns
 from twist_lmo.policy import TrainedActor, load_actor
 from twist_lmo.robot import Robot, resolve_path
 from twist_lmo.runner import LmoRunner
@@ -50,11 +51,12 @@ from twist_lmo.train import check_device, make_run_env, parse_stage_args, prepar
 from twist_lmo.vecenv import RslVecEnv
 
 ALGOS = ("rlbc", "dagger", "distill")
+ESTIMATOR_CLASS = "twist_lmo.estimator:VelocityEstimatorMLP"
 POLICIES = ("mlp", "gru", "lstm")
 TEACHER_POLICY = "teacher_policy"  # the teacher's view of the policy group (its own history length); never the actor's
 STUDENT_ACTOR_GROUPS = ["policy"]
 # keys that define what a run *is*: changing them on resume would silently train something else
-FROZEN_ON_RESUME = ("student.algo", "student.policy", "student.rnn", "env.short_history_length", "env.observations", "env.mjcf", "teacher")
+FROZEN_ON_RESUME = ("student.algo", "student.policy", "student.rnn", "student.estimator", "env.short_history_length", "env.observations", "env.mjcf", "teacher")
 ALGO_CLASSES = {
     "rlbc": "twist_lmo.student_algos:PPOWithBC",
     "dagger": "twist_lmo.student_algos:DAgger",
@@ -125,8 +127,22 @@ def _override_key(override: str) -> str:
     return override.split("=", 1)[0].strip()
 
 
+def estimator_enabled(cfg: dict) -> bool:
+    return bool((cfg["student"].get("estimator") or {}).get("enabled", False))  # runs older than the estimator: off
+
+
+def estimator_columns(cfg: dict) -> list[int]:
+    """Columns of the privileged group that ``student.estimator.terms`` name (the estimator's targets)."""
+    schema = build_schema(cfg, Robot.load(cfg["env"]["mjcf"]))
+    try:
+        return target_columns(schema["privileged"], list(cfg["student"]["estimator"]["terms"]))
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+
+
 def derive_actor_cfg(cfg: dict) -> None:
-    """Write the actor model of ``student.policy`` (mlp | gru | lstm) into ``train.runner.actor``."""
+    """Write the actor model of ``student.policy`` (mlp | gru | lstm) and ``student.estimator`` into
+    ``train.runner.actor``."""
     s, runner = cfg["student"], cfg["train"]["runner"]
     policy = s["policy"]
     if policy not in POLICIES:
@@ -138,6 +154,10 @@ def derive_actor_cfg(cfg: dict) -> None:
                 f"student.policy=mlp but train.runner.actor.class_name is {actor.get('class_name')!r}; "
                 "use student.policy=gru|lstm for recurrent actors"
             )
+        if estimator_enabled(cfg):
+            actor["class_name"] = ESTIMATOR_CLASS
+            actor["estimate_dim"] = len(estimator_columns(cfg))
+            actor["estimator_dims"] = list(s["estimator"]["hidden_dims"])
         return
     rnn = dict(s["rnn"])
     runner["actor"] = {
@@ -157,6 +177,11 @@ def validate_student_cfg(cfg: dict) -> None:
         raise ConfigError(f"config key 'student.algo' must be one of {ALGOS}, got {s['algo']!r}")
     if s["policy"] not in POLICIES:
         raise ConfigError(f"config key 'student.policy' must be one of {POLICIES}, got {s['policy']!r}")
+    if estimator_enabled(cfg) and (s["algo"] != "dagger" or s["policy"] != "mlp"):
+        raise ConfigError(
+            f"student.estimator.enabled needs student.algo=dagger and student.policy=mlp "
+            f"(got {s['algo']}, {s['policy']}): DAgger's loss is where the estimate is supervised"
+        )
     groups = cfg["train"]["runner"]["obs_groups"]
     if list(groups["actor"]) != STUDENT_ACTOR_GROUPS:
         raise ConfigError(
@@ -311,12 +336,15 @@ class TeacherPolicyView:
 
 
 class StudentVecEnv(RslVecEnv):
-    """RslVecEnv plus the teacher's view (``teacher_policy``) and, with ``label``, the teacher's deterministic action
-    on it (``teacher_action``); extras carry a smoothed tracking error [lin vel, yaw rate, height] for DAgger."""
+    """RslVecEnv plus the teacher's view (``teacher_policy``), with ``label`` the teacher's deterministic action on
+    it (``teacher_action``), with ``estimate_columns`` those privileged columns as the estimator's target
+    (``estimate_target``); extras carry a smoothed tracking error [lin vel, yaw rate, height] for DAgger."""
 
-    def __init__(self, env: LmoEnv, teacher: Teacher, device: str = "cpu", label: bool = True, error_ema_s: float = 0.5):
+    def __init__(self, env: LmoEnv, teacher: Teacher, device: str = "cpu", label: bool = True, error_ema_s: float = 0.5,
+                 estimate_columns: list[int] | None = None):
         self.teacher = teacher
         self.label = label
+        self.estimate_columns = torch.as_tensor(estimate_columns, dtype=torch.long) if estimate_columns else None
         self.view = TeacherPolicyView(env.schema["policy"], teacher.schema["policy"], env.num_envs, device)
         self.alpha = min(1.0, env.dt / max(float(error_ema_s), 1e-6))
         self.error = np.zeros((env.num_envs, 3))
@@ -327,6 +355,8 @@ class StudentVecEnv(RslVecEnv):
     def _augment(self, obs: TensorDict, reset: torch.Tensor) -> TensorDict:
         groups = {k: v for k, v in obs.items()}
         groups[TEACHER_POLICY] = self.view(obs["policy"], reset)
+        if self.estimate_columns is not None:
+            groups[ESTIMATE_TARGET] = obs["privileged"][:, self.estimate_columns.to(obs.device)].clone()
         if self.label:
             model = self.teacher.actor.model
             if self.teacher.actor.is_recurrent:
@@ -374,6 +404,8 @@ def student_runner_cfg(cfg: dict, teacher: Teacher) -> dict:
         d = copy.deepcopy(s["dagger"])
         d.pop("save_dataset", None)
         d["failure"].pop("error_ema_s", None)
+        if estimator_enabled(cfg):
+            d["estimator_weight"] = float(s["estimator"]["weight"])
         alg = {"class_name": ALGO_CLASSES[algo], "seed": int(cfg["train"]["seed"]), **d}
         out.update(obs_groups={"actor": actor_groups}, actor=r["actor"], algorithm=alg)
     else:
@@ -453,7 +485,9 @@ def build_student_runner(cfg: dict, expid: str, device: str, teacher: Teacher) -
     env, d = make_run_env(cfg, expid)
     write_text(d / "teacher.json", json.dumps(teacher.ref, indent=1))
     algo = cfg["student"]["algo"]
-    vec = StudentVecEnv(env, teacher, device, label=algo != "distill", error_ema_s=cfg["student"]["dagger"]["failure"]["error_ema_s"])
+    columns = estimator_columns(cfg) if estimator_enabled(cfg) else None
+    vec = StudentVecEnv(env, teacher, device, label=algo != "distill", error_ema_s=cfg["student"]["dagger"]["failure"]["error_ema_s"],
+                        estimate_columns=columns)
     term_names = [name for name, *_ in env.reward_terms]
     save_ds = bool(cfg["student"]["dagger"].get("save_dataset", True))
     runner = StudentRunner(vec, student_runner_cfg(cfg, teacher), str(d), device, term_names, t["max_minutes"], save_dataset=save_ds)

@@ -32,6 +32,7 @@ from rsl_rl.utils import resolve_class, resolve_obs_groups, resolve_optimizer, s
 from tensordict import TensorDict
 
 from twist_lmo.config import ConfigError
+from twist_lmo.estimator import ESTIMATE_TARGET
 
 TEACHER_ACTION = "teacher_action"
 SHAPES = ("constant", "linear", "cosine")
@@ -384,6 +385,7 @@ class DAgger:
         optimizer: str = "adam",
         failure: dict | None = None,
         label_group: str = TEACHER_ACTION,
+        estimator_weight: float = 0.0,
         seed: int = 0,
         device: str = "cpu",
         multi_gpu_cfg: dict | None = None,
@@ -405,6 +407,12 @@ class DAgger:
         lim = [f.get("max_lin_vel_error"), f.get("max_yaw_rate_error"), f.get("max_height_error")]
         self.error_limits = torch.tensor([float("inf") if v is None else float(v) for v in lim], device=device)
         self.groups = list(actor.obs_groups)
+        self.estimates = hasattr(actor, "estimate_loss")  # twist_lmo.estimator: its target is aggregated too
+        self.estimator_weight = float(estimator_weight)
+        if self.estimates:
+            if ESTIMATE_TARGET not in obs.keys():
+                raise ConfigError(f"the student's actor estimates privileged terms but the env provides no '{ESTIMATE_TARGET}' group")
+            self.groups.append(ESTIMATE_TARGET)
         obs_shapes = {g: int(obs[g].shape[-1]) for g in self.groups}
         self.is_recurrent = bool(actor.is_recurrent)
         hidden_shapes = None
@@ -467,9 +475,10 @@ class DAgger:
         """No returns: DAgger learns from labels only."""
 
     # --- learning ------------------------------------------------------------------------------------------------
-    def _loss_on_steps(self) -> torch.Tensor:
+    def _loss_on_steps(self) -> tuple[torch.Tensor, torch.Tensor | None]:
         obs, labels = self.dataset.sample_steps(self.mini_batch_size)
-        return _mse(self.actor(obs), labels)
+        behaviour = _mse(self.actor(obs), labels)
+        return behaviour, self.actor.estimate_loss(obs) if self.estimates else None
 
     def _loss_on_segments(self) -> torch.Tensor:
         num = max(1, self.mini_batch_size // self.dataset.seg_len)
@@ -487,7 +496,7 @@ class DAgger:
             states.append(full.permute(1, 2, 0, 3)[starts.transpose(0, 1)].transpose(0, 1).contiguous())
         hidden = states[0] if len(states) == 1 else tuple(states)
         pred = self.actor(padded, masks=masks, hidden_state=hidden)  # [T, B, A] (unpadded by the RNN)
-        return _mse(pred, labels)
+        return _mse(pred, labels), None
 
     def update(self) -> tuple[dict[str, float], dict[str, float]]:
         if self.step != self.num_steps:
@@ -496,15 +505,18 @@ class DAgger:
         hidden0 = tuple(h.clone() for h in self.buf_hidden0) if self.buf_hidden0 is not None else None
         evicted = self.dataset.add(self.buf_obs.clone(), self.buf_labels.clone(), self.buf_dones.clone(), failure, self.iteration, hidden0)
         self.actor.update_normalization(self.buf_obs.flatten(0, 1))  # type: ignore[arg-type]
-        total = 0.0
+        total = total_estimate = 0.0
         for _ in range(self.num_updates):
-            loss = self._loss_on_segments() if self.is_recurrent else self._loss_on_steps()
+            loss, estimate = self._loss_on_segments() if self.is_recurrent else self._loss_on_steps()
+            total += loss.item()
+            if estimate is not None:
+                total_estimate += estimate.item()
+                loss = loss + self.estimator_weight * estimate
             self.optimizer.zero_grad()
             loss.backward()
             if self.max_grad_norm:
                 nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
             self.optimizer.step()
-            total += loss.item()
         stats = {
             "Student/beta": self.beta,
             "Student/dataset_samples": float(self.dataset.num_samples),
@@ -516,7 +528,10 @@ class DAgger:
         }
         self.step = 0
         self.iteration += 1
-        return {"behavior": total / max(self.num_updates, 1)}, stats
+        losses = {"behavior": total / max(self.num_updates, 1)}
+        if self.estimates:
+            losses["estimate"] = total_estimate / max(self.num_updates, 1)
+        return losses, stats
 
     # --- rsl-rl runner interface ---------------------------------------------------------------------------------
     def train_mode(self) -> None:
