@@ -224,7 +224,7 @@ class ScenarioPlayer:
             "heading_error_rad": float(abs(wrap_angle(yaw[-1] - self.goal_yaw))),
             "overshoot_m": float(self.overshoot_m),
             "overshoot_rad": float(self.overshoot_rad),
-            "extra_touchdowns": int(touch[at_rest > 0].sum()),
+            "extra_touchdowns": extra_touchdowns(touch, at_rest > 0),
             "height_error_m": float(max(self.height_errors)) if self.height_errors else 0.0,
             "torso_ang_vel_rms": float(np.sqrt(np.mean(wnorm**2))),
         }
@@ -252,3 +252,13 @@ class ScenarioPlayer:
             if m[key] > limit:
                 failures.append(f"{key} {m[key]:.3f} > {limit:g}")
         return not failures, failures
+
+
+def extra_touchdowns(touchdowns: np.ndarray, at_rest: np.ndarray) -> int:
+    """Touchdowns after a stop: the most in any one rest period (a run of ticks at rest), so a scenario with several
+    stops (place) is held to the per-stop limit at each of them rather than to their sum."""
+    starts = np.flatnonzero(at_rest & ~np.concatenate([[False], at_rest[:-1]]))
+    if not len(starts):
+        return 0
+    per_period = np.add.reduceat(np.where(at_rest, touchdowns, 0), starts)
+    return int(per_period.max())

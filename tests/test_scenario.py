@@ -1,0 +1,55 @@
+"""Scenario scoring: touchdowns after a stop are counted per rest period, so each stop of a multi-stop scenario is
+held to the per-stop limit."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from twist_lmo.config import load_config
+from twist_lmo.env import command_spec
+from twist_lmo.scenario import RobotSample, ScenarioPlayer, extra_touchdowns
+from twist_lmo.suite import load_suite
+
+TWO_STOPS = """
+name: two_stops
+scenarios:
+  - name: walk_stop_walk_stop
+    segments:
+      - {u: [1, 0, 0, stand], duration_s: 1}
+      - {primitive: stabilize, duration_s: 2}
+      - {u: [1, 0, 0, stand], duration_s: 1}
+      - {primitive: stabilize, duration_s: 2}
+    pass: {extra_touchdowns: 2}
+"""
+
+
+def test_extra_touchdowns_is_the_most_in_one_rest_period():
+    at_rest = np.array([1, 1, 0, 0, 1, 1, 1, 0, 1], bool)
+    touch = np.array([1, 2, 5, 5, 0, 1, 1, 9, 3])
+    assert extra_touchdowns(touch, at_rest) == 3  # periods: 3, 2, 3; the moving ticks (5, 5, 9) do not count
+    assert extra_touchdowns(touch, np.zeros(9, bool)) == 0
+    assert extra_touchdowns(touch, np.ones(9, bool)) == int(touch.sum())
+
+
+def test_two_stops_with_two_touchdowns_each_pass_and_three_after_one_fail(tmp_path):
+    path = tmp_path / "two_stops.yaml"
+    path.write_text(TWO_STOPS)
+    spec = command_spec(load_config("teacher"))
+    scenario = load_suite(path, spec).scenarios[0]
+
+    def play(touchdowns_at_rest_per_tick_index: dict[int, int]) -> tuple[bool, dict]:
+        p = ScenarioPlayer(scenario, spec, np.zeros(2), 0.0)
+        k = 0
+        while not p.done:
+            p.command()
+            n = touchdowns_at_rest_per_tick_index.get(k, 0)
+            p.observe(RobotSample(np.zeros(2), 0.0, 0.0, 0.0, spec.stand_height, np.zeros(2), np.zeros(3), n, False))
+            k += 1
+        m = p.metrics()
+        return p.passed(m)[0], m
+
+    # ticks at 50 Hz: the stops rest from about tick 75 to 150 and from about tick 225 to the end (300)
+    ok, m = play({120: 1, 140: 1, 280: 2})
+    assert ok and m["extra_touchdowns"] == 2  # 4 touchdowns at rest in all, at most 2 after either stop
+    ok, m = play({120: 1, 130: 1, 140: 1, 280: 1})
+    assert not ok and m["extra_touchdowns"] == 3
