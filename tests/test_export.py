@@ -326,7 +326,7 @@ def test_eval_cli_runs_an_exported_directory(exports, tmp_path):
     suite.write_text(SHORT_SUITE)
     rc = evaluation.main([str(d), "--suite", str(suite), "--seeds", "1", "--threads", "1"])
     assert rc in (0, 1)
-    report = json.loads((d / "eval" / "0" / "report.json").read_text())
+    report = json.loads((d / "eval" / "0" / "tiny" / "report.json").read_text())
     assert set(report["suites"]["tiny"]["scenarios"]) == {"stand", "step"}
     shutil.rmtree(d / "eval")
 

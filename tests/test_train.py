@@ -56,8 +56,9 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
     suite.write_text(SHORT_SUITE)
     rc = evaluation.main(["tiny_a", "--suite", str(suite), "--seeds", "2", "--threads", "1"])
     assert rc in (0, 1)
-    report = d / "eval" / "3" / "report.json"
-    assert report.is_file() and (d / "eval" / "3" / "report.md").is_file()
+    report = d / "eval" / "3" / "tiny" / "report.json"  # another suite than the default two: its own folder
+    assert report.is_file() and (report.parent / "report.md").is_file()
+    assert not (d / "eval" / "3" / "report.json").exists()
     import json
 
     r = json.loads(report.read_text())

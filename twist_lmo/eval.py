@@ -2,7 +2,8 @@
 [--suite PATH ...] [--seeds K]``.
 
 Every scenario × seed runs as one env of a single batched LmoEnv (nominal physics, no training randomization,
-observation noise as in training), driven by a ScenarioPlayer. Writes ``<run>/eval/<iter>/report.{json,md}``,
+observation noise as in training), driven by a ScenarioPlayer. Writes ``<run>/eval/<iter>/report.{json,md}``
+(other suites than the default two: ``<run>/eval/<iter>/<suite names joined by +>/``),
 prints the pass/fail table, exits 1 when any scenario fails (2 on bad input).
 """
 
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from twist_lmo.config import ConfigError
+from twist_lmo.config import PROJECT_ROOT, ConfigError
 from twist_lmo.curriculum import MAX_LEVEL, fixed_curriculum
 from twist_lmo.env import LmoEnv, command_spec
 from twist_lmo.policy import TrainedActor, load_actor
@@ -192,6 +193,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     out = out_root / "eval" / str(policy.iteration)
+    if [s.path.resolve() for s in suites] != [(PROJECT_ROOT / x).resolve() for x in DEFAULT_SUITES]:
+        out = out / "+".join(s.name for s in suites)  # other suites never overwrite the default report
     write_report(report, out, f"# {label}")
     print(format_report(report))
     print(f"report: {out / 'report.md'}")
