@@ -55,11 +55,8 @@ def target_columns(group: ObsGroup, terms: list[str]) -> list[int]:
     """Columns of the (history-free) privileged group that hold ``terms``, in order; a clear error otherwise."""
     if group.history_length:
         raise ValueError(f"group '{group.name}' has history; the estimator's targets come from its current frame")
-    offsets, o = {}, 0
-    for t in group.terms:
-        offsets[t.name] = (o, t.size)
-        o += t.size
-    missing = [t for t in terms if t not in offsets]
+    slices = group.slices()
+    missing = [t for t in terms if t not in slices]
     if missing:
-        raise ValueError(f"student.estimator.terms {missing} are not terms of the '{group.name}' group ({list(offsets)})")
-    return [c for t in terms for c in range(offsets[t][0], offsets[t][0] + offsets[t][1])]
+        raise ValueError(f"student.estimator.terms {missing} are not terms of the '{group.name}' group ({list(slices)})")
+    return [c for t in terms for c in range(slices[t].start, slices[t].stop)]
