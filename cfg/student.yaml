@@ -28,6 +28,7 @@ train:
     algorithm:                      # rlbc's PPO (other keys as in teacher.yaml). Fixed rate: with the adaptive
       schedule: fixed               #   schedule the BC term's own policy change drives the KL up and the rate to 1e-5
       learning_rate: 5.0e-4
+      symmetry_cfg: null            # the BC term takes PPO's auxiliary-loss slot (student_algos.PPOWithBC)
 
 student:
   algo: dagger                      # dagger (aggregated dataset) | rlbc (PPO + BC, TWIST-style) | distill (rsl-rl Distillation)

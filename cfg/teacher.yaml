@@ -40,6 +40,7 @@ train:
       max_grad_norm: 1.0
       schedule: adaptive
       desired_kl: 0.01
-      # Left-right mirror augmentation (rsl-rl's symmetry extension with twist_lmo's mirror rules):
-      # {use_data_augmentation: true, data_augmentation_func: "twist_lmo.mdp.symmetry:mirror_augment"}
-      symmetry_cfg: null
+      # Left-right mirror augmentation (rsl-rl's symmetry extension with twist_lmo's mirror rules), on since session 5:
+      # t12 with it passed 17/21 lmo_basic seeds in 60 min, t11 without 14/21 (docs/teacher.md). It doubles the
+      # update's batch; rsl-rl refuses it for recurrent models (pass train.runner.algorithm.symmetry_cfg=null).
+      symmetry_cfg: {use_data_augmentation: true, data_augmentation_func: "twist_lmo.mdp.symmetry:mirror_augment"}

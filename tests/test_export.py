@@ -21,7 +21,7 @@ from twist_lmo.runs import run_dir
 TINY = ["env.num_envs=8", "env.threads=1", "train.eval_interval=0", "train.runner.num_steps_per_env=8",
         "train.max_iterations=1", "train.torch_threads=1"]
 STUDENT = ["train.runner.obs_groups.actor=[policy]"]
-RNN = ["train.runner.actor.class_name=RNNModel", "train.runner.actor.rnn_hidden_dim=16"]
+RNN = ["train.runner.actor.class_name=RNNModel", "train.runner.actor.rnn_hidden_dim=16", "train.runner.algorithm.symmetry_cfg=null"]
 KINDS = {
     "teacher_mlp": [],  # actor on [policy, privileged]
     "student_history": [*STUDENT, "env.short_history_length=5"],

@@ -113,3 +113,9 @@ def test_cuda_device_is_refused_clearly_without_a_gpu(capsys):
         pytest.skip("a GPU is present")
     assert train.main(["tiny_d", "cuda:0", *TINY]) == 2
     assert "no CUDA GPU" in capsys.readouterr().err
+
+
+def test_symmetry_with_a_recurrent_actor_is_refused_before_anything_is_written(capsys):
+    assert train.main(["tiny_rnn", "cpu", *TINY, "train.runner.actor.class_name=RNNModel", "--fresh"]) == 2
+    assert "symmetry_cfg (left-right augmentation, on by default) does not support the recurrent actor" in capsys.readouterr().err
+    assert not run_dir("tiny_rnn").exists()

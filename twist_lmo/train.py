@@ -56,8 +56,19 @@ def make_run_env(cfg: dict, expid: str) -> tuple[LmoEnv, Path]:
     return env, d
 
 
+def check_symmetry(runner_cfg: dict) -> None:
+    """rsl-rl's symmetry augmentation refuses recurrent models deep inside PPO; say here which key to change."""
+    recurrent = [m for m in ("actor", "critic") if str(runner_cfg.get(m, {}).get("class_name", "")).endswith("RNNModel")]
+    if runner_cfg["algorithm"].get("symmetry_cfg") and recurrent:
+        raise ConfigError(
+            f"train.runner.algorithm.symmetry_cfg (left-right augmentation, on by default) does not support the recurrent "
+            f"{' and '.join(recurrent)}; pass train.runner.algorithm.symmetry_cfg=null"
+        )
+
+
 def build_runner(cfg: dict, expid: str, device: str) -> tuple[LmoRunner, LmoEnv]:
     t = cfg["train"]
+    check_symmetry(t["runner"])  # before the run folder is written
     env, d = make_run_env(cfg, expid)
     vec = RslVecEnv(env, device=device)
     runner_cfg = dict(t["runner"])
