@@ -126,7 +126,7 @@ def test_dagger_end_to_end_beta_schedule_bound_and_failures(logs):
     assert load_actor("s_dagger").obs_groups == ["policy"]
 
 
-def test_dagger_student_with_a_velocity_estimator_learns_it_and_still_sees_only_policy(logs):
+def test_dagger_student_with_a_velocity_estimator_logs_and_aggregates_it_and_still_sees_only_policy(logs):
     assert run_student("s_est", "student.estimator.enabled=true", "train.max_iterations=3", "student.dagger.num_updates=20") == 0
     rows = student_csv(logs / "s_est")
     est = [float(r["loss_estimate"]) for r in rows]

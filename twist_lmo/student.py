@@ -131,9 +131,8 @@ def estimator_enabled(cfg: dict) -> bool:
     return bool((cfg["student"].get("estimator") or {}).get("enabled", False))  # runs older than the estimator: off
 
 
-def estimator_columns(cfg: dict) -> list[int]:
+def estimator_columns(cfg: dict, schema: ObsSchema) -> list[int]:
     """Columns of the privileged group that ``student.estimator.terms`` name (the estimator's targets)."""
-    schema = build_schema(cfg, Robot.load(cfg["env"]["mjcf"]))
     try:
         return target_columns(schema["privileged"], list(cfg["student"]["estimator"]["terms"]))
     except ValueError as e:
@@ -156,7 +155,7 @@ def derive_actor_cfg(cfg: dict) -> None:
             )
         if estimator_enabled(cfg):
             actor["class_name"] = ESTIMATOR_CLASS
-            actor["estimate_dim"] = len(estimator_columns(cfg))
+            actor["estimate_dim"] = len(estimator_columns(cfg, build_schema(cfg, Robot.load(cfg["env"]["mjcf"]))))
             actor["estimator_dims"] = list(s["estimator"]["hidden_dims"])
         return
     rnn = dict(s["rnn"])
@@ -344,7 +343,7 @@ class StudentVecEnv(RslVecEnv):
                  estimate_columns: list[int] | None = None):
         self.teacher = teacher
         self.label = label
-        self.estimate_columns = torch.as_tensor(estimate_columns, dtype=torch.long) if estimate_columns else None
+        self.estimate_columns = torch.as_tensor(estimate_columns, dtype=torch.long, device=device) if estimate_columns else None
         self.view = TeacherPolicyView(env.schema["policy"], teacher.schema["policy"], env.num_envs, device)
         self.alpha = min(1.0, env.dt / max(float(error_ema_s), 1e-6))
         self.error = np.zeros((env.num_envs, 3))
@@ -356,7 +355,7 @@ class StudentVecEnv(RslVecEnv):
         groups = {k: v for k, v in obs.items()}
         groups[TEACHER_POLICY] = self.view(obs["policy"], reset)
         if self.estimate_columns is not None:
-            groups[ESTIMATE_TARGET] = obs["privileged"][:, self.estimate_columns.to(obs.device)].clone()
+            groups[ESTIMATE_TARGET] = obs["privileged"][:, self.estimate_columns].clone()
         if self.label:
             model = self.teacher.actor.model
             if self.teacher.actor.is_recurrent:
@@ -485,7 +484,7 @@ def build_student_runner(cfg: dict, expid: str, device: str, teacher: Teacher) -
     env, d = make_run_env(cfg, expid)
     write_text(d / "teacher.json", json.dumps(teacher.ref, indent=1))
     algo = cfg["student"]["algo"]
-    columns = estimator_columns(cfg) if estimator_enabled(cfg) else None
+    columns = estimator_columns(cfg, schema) if estimator_enabled(cfg) else None
     vec = StudentVecEnv(env, teacher, device, label=algo != "distill", error_ema_s=cfg["student"]["dagger"]["failure"]["error_ema_s"],
                         estimate_columns=columns)
     term_names = [name for name, *_ in env.reward_terms]

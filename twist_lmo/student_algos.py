@@ -480,7 +480,7 @@ class DAgger:
         behaviour = _mse(self.actor(obs), labels)
         return behaviour, self.actor.estimate_loss(obs) if self.estimates else None
 
-    def _loss_on_segments(self) -> torch.Tensor:
+    def _loss_on_segments(self) -> tuple[torch.Tensor, None]:
         num = max(1, self.mini_batch_size // self.dataset.seg_len)
         obs, labels, dones, hidden0 = self.dataset.sample_segments(num)
         padded, masks = split_and_pad_trajectories(obs, dones.unsqueeze(-1))
