@@ -90,6 +90,24 @@ def test_sampler_produces_start_hold_stop_stand_and_squat(cfg, spec):
     assert starts > 100 and stops > 100
 
 
+@pytest.mark.parametrize("bottom_p", [0.0, 0.5, 1.0])
+def test_sampler_puts_the_configured_share_of_squats_at_the_bottom_height(cfg, spec, bottom_p):
+    cfg["env"]["commands"]["sampler"].update(squat_bottom_p=bottom_p, stand_p=0.0, move_p=0.0)
+    sampler = CommandSampler(cfg, spec, 4000, np.random.default_rng(0))
+    sampler.step(1.0)  # every env samples one squat segment
+    at_bottom = np.mean(sampler.u[:, 3] == spec.height_range[0])
+    assert at_bottom == pytest.approx(bottom_p, abs=0.03)
+    assert np.all((sampler.u[:, 3] >= spec.height_range[0]) & (sampler.u[:, 3] < spec.height_range[1]))
+
+
+def test_sampler_refuses_a_bottom_share_outside_0_1(cfg, spec):
+    from twist_lmo.config import ConfigError
+
+    cfg["env"]["commands"]["sampler"]["squat_bottom_p"] = 1.5
+    with pytest.raises(ConfigError, match="squat_bottom_p"):
+        CommandSampler(cfg, spec, 4, np.random.default_rng(0))
+
+
 def test_heading_goal_integrates_the_yaw_rate_and_stays_on_its_leash(spec):
     from twist_lmo.commands import advance_heading_goal
 

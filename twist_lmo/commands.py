@@ -176,10 +176,11 @@ def label_primitive(u: np.ndarray, spec: CommandSpec) -> str:
 class CommandSampler:
     """Training commands: episodes of start, hold and stop segments of random duration, per env, vectorised.
 
-    A segment is one of stand (all flags 0 at stand height), squat (flags 0, random h*), or move (one axis with
-    probability ``single_axis_p``, otherwise two, random signs, stand height or with ``move_squat_p`` a random
-    height), each with a random goal-speed scale per axis (``speed_scale``). Every segment switch is a start or a
-    stop for the reference shaper.
+    A segment is one of stand (all flags 0 at stand height), squat (flags 0; with ``squat_bottom_p`` the bottom of
+    the height range, the squat primitive's own height, otherwise a random h*), or move (one axis with probability
+    ``single_axis_p``, otherwise two, random signs, stand height or with ``move_squat_p`` a random height), each with
+    a random goal-speed scale per axis (``speed_scale``). Every segment switch is a start or a stop for the reference
+    shaper.
     """
 
     def __init__(self, cfg: dict, spec: CommandSpec, num_envs: int, rng: np.random.Generator):
@@ -195,6 +196,9 @@ class CommandSampler:
         self.kind_p = w / w.sum()
         self.single_axis_p = float(c["single_axis_p"])
         self.move_squat_p = float(c["move_squat_p"])
+        self.squat_bottom_p = float(c["squat_bottom_p"])
+        if not 0.0 <= self.squat_bottom_p <= 1.0:
+            raise ConfigError(f"config key 'env.commands.sampler.squat_bottom_p' must lie in [0, 1], got {self.squat_bottom_p}")
         self.speed_range = require_range(cfg, "env.commands.sampler.speed_scale", 0.0)
         self.u = np.zeros((num_envs, 4))
         self.u[:, 3] = spec.stand_height
@@ -227,7 +231,7 @@ class CommandSampler:
         u[:, 3] = spec.stand_height
         lo, hi = spec.height_range
         squat = kind == 1
-        u[squat, 3] = rng.uniform(lo, hi, squat.sum())
+        u[squat, 3] = np.where(rng.random(squat.sum()) < self.squat_bottom_p, lo, rng.uniform(lo, hi, squat.sum()))
         move = kind == 2
         m = int(move.sum())
         if m:
