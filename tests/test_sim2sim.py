@@ -395,8 +395,9 @@ def test_end_to_end_lockstep_run_writes_the_report(exports, suite_file, tmp_path
     out = tmp_path / "run"
     env = _env()
     env.pop("REDIS_URL", None)  # the script starts (and stops) its own redis-server
-    r = subprocess.run([PY, "-m", "twist_lmo.sim2sim.run", str(exports["teacher"]), "--suite", str(suite_file), "--out", str(out)],
-                       cwd=PROJECT_ROOT, env=env, capture_output=True, text=True, timeout=180)
+    # one sim server hosting both robots (one per scenario), driven by one planner: the batched path end to end
+    r = subprocess.run([PY, "-m", "twist_lmo.sim2sim.run", str(exports["teacher"]), "--suite", str(suite_file), "--out", str(out),
+                        "--workers", "1", "--robots", "2"], cwd=PROJECT_ROOT, env=env, capture_output=True, text=True, timeout=180)
     assert r.returncode in (0, 1), r.stdout[-3000:] + r.stderr[-3000:]
     rep = json.loads((out / "report.json").read_text())
     assert r.returncode == (0 if rep["passed"] else 1)
@@ -406,7 +407,8 @@ def test_end_to_end_lockstep_run_writes_the_report(exports, suite_file, tmp_path
         assert len(row["per_seed"]) == 1 and math.isfinite(row["worst"]["position_error_m"])
     sim = rep["sim2sim"]["sim"]
     # speed is measured by the sim2sim report and docs, not asserted in a unit test (the machine may be busy)
-    assert sim["mode"] == "lockstep" and sim["privileged_from_sim"] and sim["realtime_factor"] > 0
+    assert sim["mode"] == "lockstep" and sim["privileged_from_sim"] and sim["realtime_factor"] > 0 and sim["robots"] == 2
+    assert sim["counts"]["lockstep_timeouts"] == 0 and sum(sim["counts"]["rejected"].values()) == 0
     assert sim["world"]["physics"]["dt"] == 0.001 and sim["world"]["substeps"] == 20
     # every process's CPU is accounted per tick: sim servers, planners and the private Redis the script started
     assert sim["cpu_s"] > 0 and rep["sim2sim"]["planner"]["cpu_s"] > 0 and rep["sim2sim"]["redis_cpu_s"] > 0
@@ -416,6 +418,7 @@ def test_end_to_end_lockstep_run_writes_the_report(exports, suite_file, tmp_path
     cols = ticks[0].split(",")
     prims = {line.split(",")[cols.index("primitive")] for line in ticks[1:]}
     assert prims <= set(PRIMITIVES) and "approach" in prims
+    assert {line.split(",")[cols.index("robot")] for line in ticks[1:]} == {"0", "1"}  # each scenario on its own robot
     try:
         import matplotlib  # noqa: F401
     except ImportError:

@@ -27,7 +27,7 @@ from twist_lmo.scenario import RobotSample, ScenarioPlayer
 from twist_lmo.sim2sim import protocol as P
 from twist_lmo.sim2sim.metadata import ExportFacts, MetadataError, load_facts
 from twist_lmo.sim2sim.redis_util import Down, Link, Refused
-from twist_lmo.sim2sim.sim_server import Logger
+from twist_lmo.sim2sim.sim_server import Logger, robot_keys
 from twist_lmo.suite import SuiteError, load_suite
 from twist_lmo.upper_body import CLIP_NAMES, clip_pose
 
@@ -59,12 +59,12 @@ def sample_of(st: P.State) -> RobotSample:
 class Planner:
     """The Redis side of a planner: states in, commands and control messages out, both validated."""
 
-    def __init__(self, args, facts: ExportFacts, link: Link, log: Logger):
+    def __init__(self, args, facts: ExportFacts, link: Link, log: Logger, keys: P.Keys | None = None):
         self.args = args
         self.facts = facts
         self.link = link
         self.log = log
-        self.keys = P.Keys(args.prefix)
+        self.keys = keys or P.Keys(args.prefix)
         self.spec = facts.spec
         self.src = f"planner-{os.getpid()}-{random.getrandbits(24):06x}"
         self.seq = 0
@@ -76,7 +76,6 @@ class Planner:
         self.ub_index = [UPPER_JOINTS.index(n) if n in UPPER_JOINTS else -1 for n in facts.upper_joint_names]
         self.mode: str | None = None
         self.sim_src: str | None = None
-        self.outbox: bytes | None = None  # a command sent with the next state read
         self.cmd_pushes = 0  # pushes to the command list, for its trim (protocol.rpush_capped)
 
     def upper_targets(self, deviation: np.ndarray | None) -> np.ndarray | None:
@@ -134,32 +133,6 @@ class Planner:
         self.sim_src = st.src
         return st
 
-    def next_state(self, timeout: float) -> P.State | None:
-        """The next state from the list (BLPOP); a command in the outbox goes out first, in the same round trip."""
-        timeout = max(timeout, 0.001)
-
-        def op(r):
-            if self.outbox is None:
-                return r.blpop([self.keys.state], timeout=timeout)
-            p = r.pipeline(transaction=False)
-            self.cmd_pushes += 1
-            P.rpush_capped(p, self.keys.cmd, self.outbox, self.cmd_pushes)
-            p.blpop([self.keys.state], timeout=timeout)
-            item = p.execute()[-1]
-            self.outbox = None
-            return item
-
-        try:
-            item = self.link.call(op, measure=False)
-        except Refused:
-            self.link.repair([self.keys.state, self.keys.cmd])
-            time.sleep(0.01)
-            return None
-        except Down:
-            time.sleep(min(max(self.link.next_try - time.monotonic(), 0.0), timeout) + 0.001)
-            return None
-        return self.parse(item[1]) if item else None
-
     def latest_state(self) -> P.State | None:
         try:
             raw = self.link.call(lambda r: r.get(self.keys.state_latest))
@@ -177,9 +150,185 @@ class Planner:
         raise SimSilent(f"no robot state on '{self.keys.state_latest}' within {timeout:g} s: is the sim server running on {self.link.url}?")
 
 
-class SuitePlayer(Planner):
+class Lane(Planner):
+    """One robot's planner inside a SuitePlayer: its share of the scenario x seed jobs, played one after the other.
+
+    A state machine the player's loop drives: ``on_state`` with every state of its robot, ``on_quiet`` after a
+    round trip that brought none; what it sends waits in ``outgoing`` for the player's next round trip.
+    """
+
+    def __init__(self, args, facts, link, log, keys: P.Keys, jobs: list, results: dict, csv_writer=None):
+        super().__init__(args, facts, link, log, keys)
+        self.jobs = list(jobs)  # [(order, suite, scenario, seed)]
+        self.results = results  # order -> result, shared by the player's lanes
+        self.csv = csv_writer
+        self.outgoing: list[tuple[str, bytes, int]] = []  # (key, message, pushes for the trim)
+        self.phase = "start"
+        self.episode = 0
+        self.reset_resends = 0
+        self.states_missed = 0
+        self.heartbeats = 0
+
+    @property
+    def done(self) -> bool:
+        return self.phase == "done"
+
+    def queue(self, key: str, raw: bytes) -> None:
+        if key == self.keys.cmd:
+            self.cmd_pushes += 1
+            self.outgoing.append((key, raw, self.cmd_pushes))
+        else:
+            self.outgoing.append((key, raw, 0))
+
+    def queue_control(self, kind: str, **fields) -> None:
+        msg = P.header(kind, self.src, self._next_seq(), time.time())
+        msg.update(fields)
+        self.queue(self.keys.ctl, P.encode(msg))
+
+    def start(self, first: P.State, now: float) -> None:
+        self.episode = first.episode
+        self._next_job(now)
+
+    # --- one job: reset, then play ------------------------------------------------------------------------------------
+    def _next_job(self, now: float) -> None:
+        if not self.jobs:
+            self.phase = "done"
+            if self.args.shutdown_sim:
+                self.queue_control("shutdown")
+            return
+        self.job = self.jobs.pop(0)
+        self.episode += 1
+        self.phase = "reset"
+        self.reset_deadline = now + self.args.sim_timeout_s
+        self._send_reset(now)
+
+    def _send_reset(self, now: float) -> None:
+        """Ask for a fresh robot (idempotent: re-sent every second until the sim answers with the new episode)."""
+        _, _, scenario, seed = self.job
+        self.queue_control("reset", episode=self.episode, scenario=scenario.name[:128], seed=int(seed))
+        self.reset_resend_at = now + 1.0
+
+    def _begin(self, st: P.State, now: float) -> None:
+        _, _, scenario, seed = self.job
+        self.state_gate = {st.src: st.seq}
+        self.player = ScenarioPlayer(scenario, self.spec, st.xy, st.yaw, seed=seed)
+        self.cap = int((scenario.max_duration_s + 5.0) / self.facts.control_dt)
+        self.fallback_ticks = 0
+        self.last = st
+        self.last_tick = st.tick
+        self.last_state_wall = self.last_sent_wall = now
+        self.realtime = st.mode == "realtime"
+        self.phase = "play"
+        self._answer(st, now)
+
+    def on_state_raw(self, raw, now: float) -> bool:
+        """One message from the state list; False when it was refused (counted and logged by ``parse``)."""
+        st = self.parse(raw)
+        if st is None:
+            return False
+        self.on_state(st, now)
+        return True
+
+    def on_state(self, st: P.State, now: float) -> None:
+        if self.phase == "reset":
+            if st.episode == self.episode:
+                self._begin(st, now)
+            return
+        if self.phase != "play" or st.episode != self.episode:
+            return
+        prev = self.state_gate.get(st.src)
+        if prev is not None and st.seq <= prev:
+            if st.seq == self.answered_seq:  # the sim re-published: our answer may be lost, send it again
+                self.queue(self.keys.cmd, self.answer)
+            return
+        self.state_gate[st.src] = st.seq
+        self.last_state_wall = now
+        if st.tick <= self.last_tick:
+            return
+        gap = st.tick - self.last_tick - 1
+        if gap > 0:  # states lost (e.g. a Redis restart): keep the planner's clock on the sim's
+            self.states_missed += gap
+        for _ in range(gap + 1):
+            self.player.observe(sample_of(st))
+        self.last_tick = st.tick
+        self.last = st
+        if st.fallback is not None:
+            self.fallback_ticks += 1
+        self._log_tick(st)
+        _, _, scenario, _ = self.job
+        if not self.player.done and st.tick >= self.cap:
+            self.player.timed_out = True
+            self.log(f"{scenario.name}: no end after {self.cap} ticks")
+        if self.player.done or self.player.timed_out:
+            self._finish(now)
+        else:
+            self._answer(st, now)
+
+    def on_quiet(self, now: float) -> None:
+        """No state this round trip: resend a reset, keep a real-time command fresh, or give up on a silent sim."""
+        if self.phase == "reset":
+            if now >= self.reset_deadline:
+                raise SimSilent(f"the sim server did not start episode {self.episode} ({self.job[2].name}) within {self.args.sim_timeout_s:g} s")
+            if now >= self.reset_resend_at:
+                self.reset_resends += 1
+                self._send_reset(now)
+        elif self.phase == "play":
+            if now - self.last_state_wall > self.args.sim_timeout_s:
+                raise SimSilent(f"no robot state for {self.args.sim_timeout_s:g} s during {self.job[2].name}")
+            if self.realtime and now - max(self.last_state_wall, self.last_sent_wall) >= self.facts.control_dt:
+                self.heartbeats += 1  # blind for too long: stop
+                blind = now - self.last_state_wall > self.args.blind_stop_s
+                tick = self.player.command()
+                u = np.array([0.0, 0.0, 0.0, tick.u[3]]) if blind else tick.u
+                self.queue(self.keys.cmd, self.command_bytes(
+                    self.episode, self.last, u, "stabilize" if blind else tick.primitive, self.upper_targets(tick.upper_body),
+                    tick.payload, np.zeros(6) if blind else tick.wrench, self.job[2].name))
+                self.last_sent_wall = now
+
+    def _answer(self, st: P.State, now: float) -> None:
+        tick = self.player.command()
+        self.answer = self.command_bytes(self.episode, st, tick.u, tick.primitive, self.upper_targets(tick.upper_body), tick.payload,
+                                         tick.wrench, self.job[2].name)
+        self.answered_seq = st.seq
+        self.last_sent_wall = now
+        self.queue(self.keys.cmd, self.answer)
+
+    def _finish(self, now: float) -> None:
+        order, suite, scenario, seed = self.job
+        m = self.player.metrics()
+        passed, failures = self.player.passed(m)
+        m["fallback_ticks"] = self.fallback_ticks
+        m["ticks"] = self.last_tick
+        self.results[order] = {"suite": suite.name, "scenario": scenario.name, "seed": seed, "metrics": m, "passed": passed,
+                               "failures": failures, "thresholds": scenario.thresholds, "suite_path": str(suite.path)}
+        self.log(f"{suite.name}/{scenario.name} seed {seed}: {'pass' if passed else 'FAIL'} "
+                 f"pos {m['position_error_m']:.3f} m, heading {m['heading_error_rad']:.3f} rad, fallback ticks {m['fallback_ticks']}"
+                 + (f" ({'; '.join(failures)})" if failures else ""))
+        self._next_job(now)
+
+    def _log_tick(self, st: P.State) -> None:
+        if not self.csv:
+            return
+        _, suite, scenario, seed = self.job
+        p = self.player
+        self.csv.writerow([
+            suite.name, scenario.name, seed, self.episode, st.tick, f"{st.sim_t:.3f}", st.seq, st.fallback or "", p.segment.primitive,
+            *[f"{x:g}" for x in st.u], f"{p.goal_xy[0]:.5f}", f"{p.goal_xy[1]:.5f}", f"{p.goal_yaw:.5f}",
+            f"{st.xy[0]:.5f}", f"{st.xy[1]:.5f}", f"{st.yaw:.5f}", f"{st.height:.5f}", f"{st.com_xy[0]:.5f}", f"{st.com_xy[1]:.5f}",
+            f"{float(np.linalg.norm(st.torso_ang_vel)):.4f}", st.touchdowns, int(st.fell),
+        ])
+
+
+class SuitePlayer:
+    """Plays the suites on ``--robots`` robots at once (each a Lane on its own keys), batching their Redis traffic:
+    per round trip every lane's messages go out and the next states come in (BLPOP for the first, then whatever else
+    is queued), so a planner for several robots pays one wake-up and one round trip per tick for all of them."""
+
     def __init__(self, args, facts, link, log):
-        super().__init__(args, facts, link, log)
+        self.args = args
+        self.facts = facts
+        self.link = link
+        self.log = log
         self.out = Path(args.out) if args.out else None
         self.csv = None
         if self.out:
@@ -187,143 +336,97 @@ class SuitePlayer(Planner):
             self._csv_file = open(self.out / "cmd_ticks.csv", "w", newline="")
             self.csv = csv.writer(self._csv_file)
             self.csv.writerow(CMD_COLUMNS)
-        self.episode = 0
-        self.reset_resends = 0
-        self.states_missed = 0
-        self.heartbeats = 0
+        self.results: dict[int, dict] = {}
 
-    def reset(self, scenario: str, seed: int) -> P.State:
-        """Ask for a fresh robot (idempotent: re-sent every second until the sim answers with the new episode)."""
-        self.episode += 1
-        ep = self.episode
-        deadline = time.monotonic() + self.args.sim_timeout_s
-        while time.monotonic() < deadline:
-            self.control("reset", episode=ep, scenario=scenario[:128], seed=int(seed))
-            resend = time.monotonic() + 1.0
-            while time.monotonic() < min(resend, deadline):
-                st = self.next_state(0.2)
-                if st is not None and st.episode == ep:
-                    self.state_gate = {st.src: st.seq}
-                    return st
-            self.reset_resends += 1
-        raise SimSilent(f"the sim server did not start episode {ep} ({scenario}) within {self.args.sim_timeout_s:g} s")
+    def lanes_for(self, suites, seeds: int) -> list[Lane]:
+        everything = [(s, sc, k) for s in suites for sc in s.scenarios for k in range(seeds)]
+        order = {(s.name, sc.name, k): i for i, (s, sc, k) in enumerate(everything)}
+        index, count = self.args.shard
+        robots = self.args.robots
+        lanes = []
+        for r in range(robots):  # lane r of shard i is shard i * robots + r of all: one balance over every robot
+            jobs = [(order[(s.name, sc.name, k)], s, sc, k) for s, sc, k in shard_jobs(suites, seeds, index * robots + r, count * robots)]
+            lanes.append(Lane(self.args, self.facts, self.link, self.log, robot_keys(self.args.prefix, r, robots), jobs, self.results, self.csv))
+        return lanes
 
-    def play(self, suite_name: str, scenario, seed: int) -> dict:
-        st = self.reset(scenario.name, seed)
-        ep = st.episode
-        player = ScenarioPlayer(scenario, self.spec, st.xy, st.yaw, seed=seed)
-        cap = int((scenario.max_duration_s + 5.0) / self.facts.control_dt)
-        fallback_ticks = 0
-        last = st
-        last_tick = st.tick
-        last_state_wall = time.monotonic()
-        realtime = st.mode == "realtime"
-        answered_seq, answer = self._answer(player, ep, st, scenario.name)
-        while True:
-            st = self.next_state(self.facts.control_dt if realtime else 0.5)
-            now = time.monotonic()
-            if st is None:
-                if now - last_state_wall > self.args.sim_timeout_s:
-                    raise SimSilent(f"no robot state for {self.args.sim_timeout_s:g} s during {scenario.name}")
-                if realtime:  # keep the command fresh at the control rate; blind for too long: stop
-                    self.heartbeats += 1
-                    blind = now - last_state_wall > self.args.blind_stop_s
-                    tick = player.command()
-                    u = np.array([0.0, 0.0, 0.0, tick.u[3]]) if blind else tick.u
-                    raw = self.command_bytes(ep, last, u, "stabilize" if blind else tick.primitive, self.upper_targets(tick.upper_body),
-                                             tick.payload, np.zeros(6) if blind else tick.wrench, scenario.name)
-                    self.push(self.keys.cmd, raw, blocking=False)
-                continue
-            if st.episode != ep:
-                continue
-            prev = self.state_gate.get(st.src)
-            if prev is not None and st.seq <= prev:
-                if st.seq == answered_seq:  # the sim re-published: our answer may be lost, send it again
-                    self.push(self.keys.cmd, answer, blocking=False)
-                continue
-            self.state_gate[st.src] = st.seq
-            last_state_wall = now
-            if st.tick % 10 == 0:
-                self.link.probe()
-            if st.tick <= last_tick:
-                continue
-            gap = st.tick - last_tick - 1
-            if gap > 0:  # states lost (e.g. a Redis restart): keep the planner's clock on the sim's
-                self.states_missed += gap
-            for _ in range(gap + 1):
-                player.observe(sample_of(st))
-            last_tick = st.tick
-            last = st
-            if st.fallback is not None:
-                fallback_ticks += 1
-            self._log_tick(suite_name, scenario.name, seed, ep, player, st)
-            if player.done:
-                break
-            if st.tick >= cap:
-                player.timed_out = True
-                self.log(f"{scenario.name}: no end after {cap} ticks")
-                break
-            answered_seq, answer = self._answer(player, ep, st, scenario.name)
-        m = player.metrics()
-        passed, failures = player.passed(m)
-        m["fallback_ticks"] = fallback_ticks
-        m["ticks"] = last_tick
-        return {"suite": suite_name, "scenario": scenario.name, "seed": seed, "metrics": m, "passed": passed, "failures": failures,
-                "thresholds": scenario.thresholds}
+    def _round_trip(self, r, lanes: list[Lane], timeout: float):
+        """Every lane's outgoing messages, then BLPOP on the state lists of the lanes still playing."""
+        waiting = [ln.keys.state for ln in lanes if not ln.done]
+        p = r.pipeline(transaction=False)
+        for ln in lanes:
+            for key, raw, pushes in ln.outgoing:
+                P.rpush_capped(p, key, raw, pushes)
+        if waiting:
+            p.blpop(waiting, timeout=timeout)
+        out = p.execute()
+        for ln in lanes:
+            ln.outgoing.clear()
+        return out[-1] if waiting else None
 
-    def _answer(self, player: ScenarioPlayer, ep: int, st: P.State, name: str) -> tuple[int, bytes]:
-        tick = player.command()
-        raw = self.command_bytes(ep, st, tick.u, tick.primitive, self.upper_targets(tick.upper_body), tick.payload, tick.wrench, name)
-        self.outbox = raw
-        return st.seq, raw
-
-    def _log_tick(self, suite: str, name: str, seed: int, ep: int, p: ScenarioPlayer, st: P.State) -> None:
-        if not self.csv:
-            return
-        self.csv.writerow([
-            suite, name, seed, ep, st.tick, f"{st.sim_t:.3f}", st.seq, st.fallback or "", p.segment.primitive,
-            *[f"{x:g}" for x in st.u], f"{p.goal_xy[0]:.5f}", f"{p.goal_xy[1]:.5f}", f"{p.goal_yaw:.5f}",
-            f"{st.xy[0]:.5f}", f"{st.xy[1]:.5f}", f"{st.yaw:.5f}", f"{st.height:.5f}", f"{st.com_xy[0]:.5f}", f"{st.com_xy[1]:.5f}",
-            f"{float(np.linalg.norm(st.torso_ang_vel)):.4f}", st.touchdowns, int(st.fell),
-        ])
+    def _pop_rest(self, r, lanes: list[Lane]):
+        p = r.pipeline(transaction=True)
+        for ln in lanes:
+            p.lrange(ln.keys.state, 0, -1)
+            p.delete(ln.keys.state)
+        return p.execute()[::2]
 
     def run(self, suites, seeds: int) -> dict:
-        first = self.wait_for_sim(self.args.sim_timeout_s)
-        self.episode = first.episode
-        self.log(f"planner {self.src}: sim server {first.src} ({first.mode}), {sum(len(s.scenarios) for s in suites)} scenarios x {seeds} seeds"
+        lanes = self.lanes_for(suites, seeds)
+        by_key = {ln.keys.state.encode(): ln for ln in lanes}
+        firsts = [ln.wait_for_sim(self.args.sim_timeout_s) for ln in lanes]
+        self.log(f"planner, {len(lanes)} robot{'s' if len(lanes) > 1 else ''}: sim server {firsts[0].src} ({firsts[0].mode}), "
+                 f"{sum(len(s.scenarios) for s in suites)} scenarios x {seeds} seeds"
                  + (f", shard {self.args.shard[0]} of {self.args.shard[1]}" if self.args.shard[1] > 1 else ""))
-        results = []
         t0 = time.monotonic()
         self.cpu0 = time.process_time()
-        jobs = shard_jobs(suites, seeds, *self.args.shard)
+        now = time.monotonic()
+        for ln, first in zip(lanes, firsts):
+            ln.start(first, now)
+        realtime = firsts[0].mode == "realtime"
+        rounds = 0
         try:
-            for suite, sc, k in jobs:
-                r = self.play(suite.name, sc, k)
-                r["suite_path"] = str(suite.path)
-                results.append(r)
-                self._write(suites, seeds, results, t0)  # after every job: a run cut short keeps what it did
-                m = r["metrics"]
-                self.log(f"{suite.name}/{sc.name} seed {k}: {'pass' if r['passed'] else 'FAIL'} "
-                         f"pos {m['position_error_m']:.3f} m, heading {m['heading_error_rad']:.3f} rad, fallback ticks {m['fallback_ticks']}"
-                         + (f" ({'; '.join(r['failures'])})" if r["failures"] else ""))
-        finally:
-            if self.args.shutdown_sim:
+            while any(not ln.done or ln.outgoing for ln in lanes):
+                playing = [ln for ln in lanes if not ln.done]
+                got: set[int] = set()
                 try:
-                    self.control("shutdown")
+                    item = self.link.call(lambda r: self._round_trip(r, lanes, self.facts.control_dt if realtime else 0.5), measure=False)
+                    if item is not None:
+                        rest = self.link.call(lambda r: self._pop_rest(r, playing))
+                        now = time.monotonic()
+                        for ln, raws in [(by_key[item[0]], [item[1]]), *zip(playing, rest)]:
+                            for raw in raws:
+                                if ln.on_state_raw(raw, now):
+                                    got.add(id(ln))
+                except Refused:
+                    self.link.repair([k for ln in lanes for k in (ln.keys.state, ln.keys.cmd)])
+                    time.sleep(0.01)
                 except Down:
-                    pass
+                    time.sleep(min(max(self.link.next_try - time.monotonic(), 0.0), 0.5) + 0.001)
+                now = time.monotonic()
+                for ln in playing:
+                    if id(ln) not in got:
+                        ln.on_quiet(now)
+                rounds += 1
+                if rounds % 10 == 0:
+                    self.link.probe()
+                if len(self.results) != getattr(self, "_written", 0):
+                    self._written = len(self.results)
+                    self._write(suites, seeds, lanes, t0)  # after every job: a run cut short keeps what it did
+        finally:
             if self.csv:
                 self._csv_file.close()
-        return self._write(suites, seeds, results, t0)
+        return self._write(suites, seeds, lanes, t0)
 
-    def _write(self, suites, seeds: int, results: list, t0: float) -> dict:
+    def _write(self, suites, seeds: int, lanes: list[Lane], t0: float) -> dict:
+        rejected = {r: sum(ln.rejected[r] for ln in lanes) for r in P.REASONS}
         out = {
             "seeds": seeds,
             "wall_s": round(time.monotonic() - t0, 2),
             "suites": [{"name": s.name, "path": str(s.path), "scenarios": [sc.name for sc in s.scenarios]} for s in suites],
-            "results": results,
-            "planner": {"src": self.src, "rejected_states": self.rejected, "reset_resends": self.reset_resends,
-                        "states_missed": self.states_missed, "heartbeats": self.heartbeats, "redis": self.link.stats(),
+            "results": [self.results[k] for k in sorted(self.results)],
+            "planner": {"src": lanes[0].src, "robots": len(lanes), "rejected_states": rejected,
+                        "reset_resends": sum(ln.reset_resends for ln in lanes), "states_missed": sum(ln.states_missed for ln in lanes),
+                        "heartbeats": sum(ln.heartbeats for ln in lanes), "redis": self.link.stats(),
                         "cpu_s": round(time.process_time() - self.cpu0, 3)},
         }
         if self.out:
@@ -460,6 +563,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--suite", action="append", default=None, help=f"suite YAML (repeatable; default {', '.join(DEFAULT_SUITES)})")
     p.add_argument("--scenario", action="append", default=None, help="only these scenarios (repeatable)")
     p.add_argument("--seeds", type=int, default=1)
+    p.add_argument("--robots", type=int, default=1, help="robots to drive at once, each on <prefix>:r<k> (as the sim server's --robots)")
     p.add_argument("--shard", type=_shard, default=(0, 1), help="play only shard I of N of the scenario x seed jobs (parallel workers)")
     p.add_argument("--interactive", action="store_true", help="drive from the keyboard (" + KEYS_HELP + ")")
     p.add_argument("--shutdown-sim", action="store_true", help="tell the sim server to stop when the suites are done")
@@ -504,6 +608,8 @@ def main(argv: list[str] | None = None) -> int:
         facts = load_facts(args.exported)
         if args.seeds < 1:
             raise ValueError("--seeds must be >= 1")
+        if args.robots < 1 or (args.interactive and args.robots != 1):
+            raise ValueError("--robots must be >= 1 (and 1 with --interactive)")
         suites = None if args.interactive else load_suites(args.suite or DEFAULT_SUITES, facts.spec, args.scenario)
     except (MetadataError, SuiteError, ValueError) as e:
         log(f"error: {e}")

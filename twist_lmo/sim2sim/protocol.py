@@ -244,7 +244,6 @@ class Command:
     wrench: np.ndarray
     scenario: str = ""
     arrival: float = 0.0  # receiver's clock (wall or sim) when read
-    dropped: bool = False  # lost on purpose (fault injection)
 
 
 def parse_command(raw: bytes | str, limits: Limits, now: float | None = None) -> Command:

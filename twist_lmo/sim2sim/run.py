@@ -27,6 +27,8 @@ from twist_lmo.sim2sim.redis_util import LocalRedis, RedisUnavailable, set_prior
 from twist_lmo.sim2sim.world import Physics, World, WorldError
 from twist_lmo.suite import SuiteError
 
+MAX_ROBOTS = 8  # per sim server by default (lockstep)
+
 # options handed to the sim server as they are
 SIM_OPTIONS = (
     ("--backend", str, "onnx", "onnx (ONNX Runtime) or jit (TorchScript)"),
@@ -82,7 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compare", default=None, help="in-process eval report.json to show next to sim2sim (default: found next to the export)")
     p.add_argument("--timeout-s", type=float, default=None, help="give up after this long (default: from the suite length)")
     p.add_argument("--workers", type=int, default=None,
-                   help="parallel sim/command server pairs, scenarios split between them (default: 2 x cores in lockstep, 1 in real time)")
+                   help="parallel sim/command server pairs, scenarios split between them (default: one per core in lockstep, 1 in real time)")
+    p.add_argument("--robots", type=int, default=None,
+                   help="robots per sim server and planner, each on its own keys (default: lockstep, enough for every job at once "
+                        f"up to {MAX_ROBOTS}; real time, 1)")
     p.add_argument("--nice", type=int, default=0, help="niceness change for Redis and both servers (e.g. -10 on a busy machine; negative needs root)")
     p.add_argument("--rt-priority", type=int, default=0,
                    help="real time only: run Redis and both servers SCHED_FIFO at this priority (1-99; needs root or CAP_SYS_NICE)")
@@ -176,6 +181,9 @@ def main(argv: list[str] | None = None) -> int:
         suites = load_suites(args.suite or DEFAULT_SUITES, facts.spec, args.scenario)
         if args.seeds < 1:
             raise ValueError("--seeds must be >= 1")
+        for flag in ("workers", "robots"):
+            if getattr(args, flag) is not None and getattr(args, flag) < 1:
+                raise ValueError(f"--{flag} must be >= 1")
         if args.mjcf:
             mjcf = Path(args.mjcf).resolve()
         elif not facts.mjcf:
@@ -203,10 +211,12 @@ def main(argv: list[str] | None = None) -> int:
     timeout = args.timeout_s or (horizon * 1.5 + 120 if args.realtime else horizon / 2 + 120)
 
     jobs = sum(len(s.scenarios) for s in suites) * args.seeds
-    # lockstep: two pairs per core, so a core is busy while another pair waits on Redis (measured on 2 cores, s10:
-    # x14.1 with 2 pairs, x15.8 with 3, x17.3 with 4, x15.6 with 6, x13.2 with 8)
-    workers = args.workers if args.workers is not None else (1 if args.realtime else 2 * (os.cpu_count() or 1))
+    # lockstep: one pair per core, each sim server hosting several robots so that a tick's wake-ups and round trips
+    # are shared by all of them (docs/sim2sim.md has the measurements behind these defaults)
+    workers = args.workers if args.workers is not None else (1 if args.realtime else (os.cpu_count() or 1))
     workers = max(1, min(workers, jobs))
+    robots = args.robots if args.robots is not None else (1 if args.realtime else min(MAX_ROBOTS, -(-jobs // workers)))
+    robots = max(1, min(robots, -(-jobs // workers)))
     server = None
     procs: list[tuple[subprocess.Popen, subprocess.Popen]] = []
     t0 = time.monotonic()
@@ -222,12 +232,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.video:
             env.setdefault("MUJOCO_GL", "egl")
         pre = (lambda: set_priority(args.nice, args.rt_priority)) if (args.nice or args.rt_priority) else None
-        print(f"sim2sim {mode}: {label} -> {out} (Redis {url}, {workers} worker{'s' if workers > 1 else ''})", flush=True)
+        print(f"sim2sim {mode}: {label} -> {out} (Redis {url}, {workers} worker{'s' if workers > 1 else ''} x {robots} robot{'s' if robots > 1 else ''})", flush=True)
         for w in range(workers):
             wout = out if workers == 1 else out / f"w{w}"
             wout.mkdir(parents=True, exist_ok=True)
             prefix = f"twist_lmo:sim2sim:{name}:{os.getpid()}:w{w}"
-            common = ["--exported", str(exported), "--redis-url", url, "--prefix", prefix, "--out", str(wout)]
+            common = ["--exported", str(exported), "--redis-url", url, "--prefix", prefix, "--out", str(wout), "--robots", str(robots)]
             sim_cmd = sim_command(args, common, mjcf, video=args.video and w == 0)
             cmd_cmd = [sys.executable, "-m", "twist_lmo.sim2sim.command_server", *common, "--shutdown-sim", "--seeds", str(args.seeds),
                        "--shard", f"{w}/{workers}"]
@@ -284,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
             note = f"the command server exited with {bad[0] if bad else None}"
     expected = [{"name": s.name, "path": str(s.path), "scenarios": [sc.name for sc in s.scenarios]} for s in suites]
     report = R.build_report(cmd_res, sim_sum, expected, note)
-    report["sim2sim"].update({"exported": str(exported), "mode": mode, "workers": workers, "nice": args.nice, "rt_priority": args.rt_priority,
+    report["sim2sim"].update({"exported": str(exported), "mode": mode, "workers": workers, "robots_per_worker": robots, "nice": args.nice, "rt_priority": args.rt_priority,
                               "total_wall_s": round(time.monotonic() - t0, 2), "redis_cpu_s": redis_cpu})
     plots, why = ([], "plots off") if args.no_plots else R.plot(out)
     if why:

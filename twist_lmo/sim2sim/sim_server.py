@@ -38,7 +38,7 @@ from twist_lmo.sim2sim.redis_util import Down, Link, Refused, scheduling
 from twist_lmo.sim2sim.world import Physics, World, WorldError
 
 TICK_COLUMNS = (
-    "episode", "tick", "sim_t", "wall_t", "cmd_seq", "cmd_age_ms", "fallback", "primitive", "u_x", "u_y", "u_yaw", "u_h",
+    "robot", "episode", "tick", "sim_t", "wall_t", "cmd_seq", "cmd_age_ms", "fallback", "primitive", "u_x", "u_y", "u_yaw", "u_h",
     "x", "y", "z", "yaw", "com_x", "com_y", "torso_w", "contact_l", "contact_r", "touchdowns", "fell", "tau_max",
     "policy_ms", "physics_ms", "work_ms", "late_ms",
 )
@@ -61,20 +61,48 @@ class Logger:
             self.f.write(line + "\n")
 
 
-class SimServer:
-    def __init__(self, args, world: World, ctrl, link: Link, log: Logger):
+def robot_keys(prefix: str, index: int, robots: int) -> P.Keys:
+    """Robot ``index``'s keys: the prefix itself for a lone robot, ``<prefix>:r<index>`` for one of several."""
+    return P.Keys(prefix if robots == 1 else f"{prefix}:r{index}")
+
+
+class TickLog:
+    """``sim_ticks.csv`` in --out (one row per robot and tick), or nothing without --out."""
+
+    def __init__(self, out: Path | None):
+        self.file = open(out / "sim_ticks.csv", "w", newline="") if out else None
+        self.writer = csv.writer(self.file) if self.file else None
+        if self.writer:
+            self.writer.writerow(TICK_COLUMNS)
+
+    def close(self) -> None:
+        if self.file:
+            self.file.close()
+
+
+class Robot:
+    """One simulated robot: its world, controller, Redis keys, command stream, fallbacks, counts and tick log.
+
+    It does no Redis I/O itself: the SimServer that hosts it (one or several robots per process) batches every
+    robot's traffic into one round trip per tick, hands each robot its messages (``drain``) and sends the state
+    each ``publish`` leaves in ``unsent``.
+    """
+
+    def __init__(self, args, world: World, ctrl, link: Link, keys: P.Keys, index: int, log: Logger, csv_writer=None):
         self.args = args
         self.world = world
         self.ctrl = ctrl
-        self.link = link
+        self.link = link  # read only: whether Redis is up decides "disconnected" against "stale"
+        self.keys = keys
+        self.index = index
         self.log = log
+        self.csv = csv_writer
         self.facts = world.facts
-        self.keys = P.Keys(args.prefix)
         self.limits = P.Limits.from_facts(self.facts, args.max_message_bytes)
         self.realtime = bool(args.realtime)
         self.mode = "realtime" if self.realtime else "lockstep"
         self.dt = self.facts.control_dt
-        self.src = f"sim-{os.getpid()}-{random.getrandbits(24):06x}"
+        self.src = f"sim-{os.getpid()}-{random.getrandbits(24):06x}" + (f"-r{index}" if args.robots > 1 else "")
         self.seq = 0
         self.state_seq = 0
         self.episode = 0
@@ -82,14 +110,13 @@ class SimServer:
         self.stop = False
         self.gate = P.SeqGate()
         self.ctl_gate = P.SeqGate()
-        self.rng = np.random.default_rng(args.seed)
+        self.rng = np.random.default_rng([args.seed, index])
         self.max_age = args.max_cmd_age_ms / 1e3
         self.latency = args.cmd_latency_ms / 1e3
         self.obs_delay_steps = int(round(args.obs_delay_ms / 1e3 / world.physics.dt))
         noise = self.facts.sensor_noise()
         self.noise = {k: v * args.sensor_noise for k, v in noise.items()}
-        meta = controller_metadata(ctrl)
-        terms = privileged_terms(meta)
+        terms = privileged_terms(controller_metadata(ctrl))
         self.privileged = Privileged(terms, world, ctrl) if terms else None
         self.stand = np.array([0.0, 0.0, 0.0, self.facts.spec.stand_height])
         self.default_upper = self.facts.default_joint_pos[self.facts.upper_idx].copy()
@@ -99,33 +126,19 @@ class SimServer:
             "commands_accepted": 0, "duplicates": 0, "other_episode": 0, "dropped_injected": 0, "actions_dropped_injected": 0,
             "control_rejected": 0, "lockstep_timeouts": 0, "resends": 0, "resets": 0, "ticks": 0,
         }
-        self.timing = {"policy_ms": [], "physics_ms": [], "work_ms": [], "late_ms": [], "answer_ms": []}
-        self.misses = 0
-        self.skipped_ticks = 0
-        self.first_reset_wall: float | None = None
-        self.first_reset_cpu: float | None = None
-        self.stepped_wall = 0.0
-        self.stepped_cpu = 0.0  # this process's CPU seconds (user + system) over the same span
-        self._last_state: bytes | None = None
-        self._state_pushes = 0  # pushes to the state list, for its trim (protocol.rpush_capped)
-        self._unsent = False
-        self._dropped_answer = False
-        self._needs_repair = False
-        self._open_logs()
+        self.timing = {"policy_ms": [], "physics_ms": [], "work_ms": [], "answer_ms": []}
+        self.last_state: bytes | None = None
+        self.state_pushes = 0  # pushes to the state list, for its trim (protocol.rpush_capped)
+        self.unsent = False
+        self.dropped_answer = False
+        self.timed_out = False  # lockstep: no answer within --lockstep-timeout-s, goes on without
+        self.deadline = math.inf
+        self.resend_at = math.inf
+        self.late_ms = 0.0
+        self.on_first_reset = None  # the host's hook: the run's clock starts at the first reset of any robot
+        self.video = None
         self._reset_episode_state()
-        self.video = VideoRecorder(world, args) if args.video else None
-        self.started = time.monotonic()
-
-    # --- files ----------------------------------------------------------------------------------------------
-    def _open_logs(self) -> None:
-        out = Path(self.args.out) if self.args.out else None
-        self.out = out
-        self.csv = None
-        if out:
-            out.mkdir(parents=True, exist_ok=True)
-            self._csv_file = open(out / "sim_ticks.csv", "w", newline="")
-            self.csv = csv.writer(self._csv_file)
-            self.csv.writerow(TICK_COLUMNS)
+        self.robot = world.robot_state()
 
     def _reset_episode_state(self) -> None:
         self.current: P.Command | None = None
@@ -146,13 +159,16 @@ class SimServer:
     def _reject(self, e: P.Invalid, what: str) -> None:
         n = self.counts["rejected"][e.reason] = self.counts["rejected"][e.reason] + 1
         if n <= LOG_FIRST or n % 100 == 0:
-            self.log(f"rejected {what} #{n} ({e.reason}): {e.detail[:200]}")
+            self.log(f"{self._who()}rejected {what} #{n} ({e.reason}): {e.detail[:200]}")
+
+    def _who(self) -> str:
+        return f"robot {self.index}: " if self.args.robots > 1 else ""
 
     def accept(self, raw) -> P.Command | None:
         """Validate one command message; a valid new one joins the latency queue, an invalid one poisons the stream.
 
         An injected drop (--drop-cmd) loses a valid message after reading it: in lockstep the tick it answered goes on
-        without it (returned with ``dropped`` set), as a robot's would.
+        without it (``dropped_answer``), as a robot's would.
         """
         try:
             try:
@@ -177,10 +193,9 @@ class SimServer:
             return None
         if self.args.drop_cmd > 0 and self.rng.random() < self.args.drop_cmd:
             self.counts["dropped_injected"] += 1
-            cmd.dropped = True
             if cmd.state_seq >= self.state_seq:
-                self._dropped_answer = True
-            return cmd
+                self.dropped_answer = True
+            return None
         cmd.arrival = self._clock()
         stamp = cmd.t if self.realtime else cmd.sim_t
         self.pending.append((stamp + self.latency, cmd))
@@ -202,7 +217,7 @@ class SimServer:
             self._reject(e, "control message")
             return
         if msg["type"] == "shutdown":
-            self.log("shutdown requested")
+            self.log(f"{self._who()}shutdown requested")
             self.stop = True
         elif msg["episode"] != self.episode:
             self.world.reset()
@@ -211,150 +226,59 @@ class SimServer:
             self.episode = msg["episode"]
             self._reset_episode_state()
             self.counts["resets"] += 1
-            if self.first_reset_wall is None:
-                self.first_reset_wall = time.monotonic()
-                self.first_reset_cpu = time.process_time()
-            self.log(f"episode {self.episode}: {msg['scenario']} (seed {msg['seed']})")
+            if self.on_first_reset is not None:
+                self.on_first_reset()
+            self.log(f"{self._who()}episode {self.episode}: {msg['scenario']} (seed {msg['seed']})")
             self.robot = self.world.robot_state()
             self.publish(None, -1, self.stand)
+            self.arm(time.monotonic())  # lockstep: wait for the answer to the new episode's first state
 
-    def _drain(self, pipe_result) -> None:
-        ctl_items, _, cmd_items, _ = pipe_result
+    def drain(self, ctl_items, cmd_items) -> None:
         for raw in ctl_items:
             self.control(raw)
         for raw in cmd_items:
             self.accept(raw)
 
-    def _pop_all(self, r):
-        p = r.pipeline(transaction=True)  # everything queued, atomically; a flood is cut to the newest LIST_CAP
-        p.lrange(self.keys.ctl, -P.LIST_CAP, -1)
-        p.delete(self.keys.ctl)
-        p.lrange(self.keys.cmd, -P.LIST_CAP, -1)
-        p.delete(self.keys.cmd)
-        out = p.execute(raise_on_error=False)
-        if any(isinstance(x, Exception) for x in out):  # a key of the wrong type: use what came, then repair
-            self.link.errors += 1
-            self._needs_repair = True
-            out = [x if not isinstance(x, Exception) else [] for x in out]
-        return out
+    # --- lockstep bookkeeping ------------------------------------------------------------------------------------
+    @property
+    def idle(self) -> bool:
+        """Nothing to simulate before the first reset."""
+        return self.episode == 0
 
-    def gather_realtime(self) -> None:
-        try:
-            self._drain(self.link.call(self._pop_all))
-            if self._needs_repair:
-                self._needs_repair = False
-                self.link.repair([self.keys.cmd, self.keys.ctl, self.keys.state])
-        except Refused:
-            self.link.repair([self.keys.cmd, self.keys.ctl, self.keys.state])
-        except Down:
-            pass
+    @property
+    def answered(self) -> bool:
+        """Lockstep: the command answering the state just published has come (or was lost, or will not come)."""
+        return self.dropped_answer or self.timed_out or any(c.state_seq >= self.state_seq for _, c in self.pending)
 
-    def gather_lockstep(self) -> None:
-        """Wait for the command that answers the state just published (or a control message, or the timeout)."""
-        a = self.args
-        self._dropped_answer = False
-        idle = self.episode == 0  # nothing to simulate before the first reset
-        start = time.monotonic()
-        deadline = math.inf if idle else start + a.lockstep_timeout_s
-        resend_at = start + a.resend_s
-        while not self.stop:
-            wait = max(0.001, min(deadline, resend_at) - time.monotonic())
-            try:
-                item = self.link.call(lambda r: self._push_and_wait(r, wait), measure=False)
-                if item is not None:
-                    key, raw = item
-                    episode = self.episode
-                    if key.decode() == self.keys.ctl:
-                        self.control(raw)
-                        if self.stop or self.episode != episode:
-                            return
-                    elif self._answered(self.accept(raw)) or self._dropped_answer:
-                        return
-                    rest = self.link.call(self._pop_all)
-                    self._drain(rest)
-                    if self._needs_repair:
-                        self._needs_repair = False
-                        self.link.repair([self.keys.cmd, self.keys.ctl, self.keys.state])
-                    if self.stop or self.episode != episode:
-                        return
-                    if any(self._answered(c) for _, c in self.pending) or self._dropped_answer:
-                        return
-            except Refused:
-                self.link.repair([self.keys.cmd, self.keys.ctl, self.keys.state])
-                time.sleep(0.01)
-            except Down:
-                # lockstep time stands still while Redis is away; then re-publish (a restarted Redis is empty)
-                try:
-                    self.link.wait(lambda r: r.ping(), should_stop=lambda: self.stop)
-                except Down:
-                    return  # stopping
-                self.republish()
-                deadline = math.inf if idle else time.monotonic() + a.lockstep_timeout_s
-                resend_at = time.monotonic() + a.resend_s
-                continue
-            now = time.monotonic()
-            if now >= resend_at:
-                self.republish()
-                self.counts["resends"] += 1
-                resend_at = now + a.resend_s
-            if now >= deadline:
-                self.counts["lockstep_timeouts"] += 1
-                if self.counts["lockstep_timeouts"] <= LOG_FIRST:
-                    self.log(f"no command for state {self.state_seq} within {a.lockstep_timeout_s:g} s: going on without")
-                return
+    def arm(self, now: float) -> None:
+        """Lockstep: start waiting for the answer to the state just published."""
+        self.dropped_answer = self.timed_out = False
+        self.deadline = math.inf if self.idle else now + self.args.lockstep_timeout_s
+        self.resend_at = now + self.args.resend_s
 
-    def _push_and_wait(self, r, wait: float):
-        """Lockstep: the state not yet sent and the wait for the answer in one round trip."""
-        if self._unsent:
-            p = r.pipeline(transaction=False)
-            self._state_ops(p, self._last_state)
-            p.blpop([self.keys.ctl, self.keys.cmd], timeout=wait)
-            item = p.execute()[-1]
-            self._unsent = False
-            return item
-        return r.blpop([self.keys.ctl, self.keys.cmd], timeout=wait)
-
-    def _answered(self, cmd: P.Command | None) -> bool:
-        return cmd is not None and cmd.state_seq >= self.state_seq
+    def give_up(self) -> None:
+        self.counts["lockstep_timeouts"] += 1
+        if self.counts["lockstep_timeouts"] <= LOG_FIRST:
+            self.log(f"{self._who()}no command for state {self.state_seq} within {self.args.lockstep_timeout_s:g} s: going on without")
+        self.timed_out = True
 
     # --- publishing ----------------------------------------------------------------------------------------------
     def publish(self, fallback: str | None, cmd_seq: int, u: np.ndarray) -> None:
+        """Encode the state; the host sends it (``state_ops``) with its next round trip."""
         self.seq += 1
         self.state_seq = self.seq
         msg = P.header("state", self.src, self.seq, time.time())
         msg.update({"mode": self.mode, "episode": self.episode, "tick": self.tick, "sim_t": self.world.sim_t,
                     "cmd_seq": int(cmd_seq), "fallback": fallback, "u": [float(x) for x in u]})
         msg.update(self.robot)
-        self._last_state = P.encode(msg)
-        if self.realtime:
-            self._push_state()
-        else:
-            self._unsent = True  # goes out with the wait for its answer (gather_lockstep)
+        self.last_state = P.encode(msg)
+        self.unsent = True
 
-    def _state_ops(self, p, raw: bytes) -> None:
-        self._state_pushes += 1
-        P.rpush_capped(p, self.keys.state, raw, self._state_pushes)
-        p.set(self.keys.state_latest, raw)
-
-    def _push_state(self) -> None:
-        raw = self._last_state
-
-        def push(r):
-            p = r.pipeline(transaction=False)
-            self._state_ops(p, raw)
-            return p.execute()
-
-        try:
-            self.link.call(push)
-            self._unsent = False
-        except Refused:
-            self.link.repair([self.keys.state])
-        except Down:
-            pass
-
-    def republish(self) -> None:
-        if self._last_state is not None:
-            self._push_state()
+    def state_ops(self, p) -> None:
+        """Queue the last state (onto the state list, and as the latest) in the host's pipeline."""
+        self.state_pushes += 1
+        P.rpush_capped(p, self.keys.state, self.last_state, self.state_pushes)
+        p.set(self.keys.state_latest, self.last_state)
 
     # --- one tick -------------------------------------------------------------------------------------------------
     def select(self) -> tuple[P.Command | None, str | None]:
@@ -425,58 +349,210 @@ class SimServer:
         if self.csv:
             r = self.robot
             self.csv.writerow([
-                self.episode, self.tick, f"{w.sim_t:.3f}", f"{time.time():.6f}", cmd_seq, "" if math.isnan(age_ms) else f"{age_ms:.2f}",
-                fallback or "", primitive, *[f"{x:g}" for x in u], f"{r['xy'][0]:.5f}", f"{r['xy'][1]:.5f}", f"{r['height']:.5f}",
-                f"{r['yaw']:.5f}", f"{r['com_xy'][0]:.5f}", f"{r['com_xy'][1]:.5f}", f"{float(np.linalg.norm(r['torso_ang_vel'])):.4f}",
-                int(r["contact"][0]), int(r["contact"][1]), r["touchdowns"], int(r["fell"]), f"{float(np.max(np.abs(w.tau))):.2f}",
-                f"{(t2 - t1) * 1e3:.3f}", f"{(t3 - t2) * 1e3:.3f}", f"{work_ms:.3f}", f"{self._late_ms:.3f}",
+                self.index, self.episode, self.tick, f"{w.sim_t:.3f}", f"{time.time():.6f}", cmd_seq,
+                "" if math.isnan(age_ms) else f"{age_ms:.2f}", fallback or "", primitive, *[f"{x:g}" for x in u],
+                f"{r['xy'][0]:.5f}", f"{r['xy'][1]:.5f}", f"{r['height']:.5f}", f"{r['yaw']:.5f}", f"{r['com_xy'][0]:.5f}",
+                f"{r['com_xy'][1]:.5f}", f"{float(np.linalg.norm(r['torso_ang_vel'])):.4f}", int(r["contact"][0]),
+                int(r["contact"][1]), r["touchdowns"], int(r["fell"]), f"{float(np.max(np.abs(w.tau))):.2f}",
+                f"{(t2 - t1) * 1e3:.3f}", f"{(t3 - t2) * 1e3:.3f}", f"{work_ms:.3f}", f"{self.late_ms:.3f}",
             ])
 
-    # --- loops ----------------------------------------------------------------------------------------------------
-    def run(self) -> None:
-        self.robot = self.world.robot_state()
-        self._late_ms = 0.0
-        self.log(f"{self.mode} sim server {self.src}: {self.world.path.name}, dt {self.world.physics.dt} x {self.world.substeps}, "
-                 f"Redis {self.link.url} prefix '{self.args.prefix}'")
-        try:
-            self.link.wait(lambda r: r.ping(), should_stop=lambda: self.stop)
-        except Down:
+
+class SimServer:
+    """Hosts ``--robots`` robots in one process, each on its own keys (``<prefix>`` for one, ``<prefix>:r<k>`` for
+    several) and its own planner, and batches their Redis traffic: per tick one round trip sends every state and
+    waits for every answer (lockstep), or fetches every robot's commands (real time). Several robots per process is
+    what makes lockstep fast on few cores: the per-message costs (a process wake-up, a round trip) are paid once per
+    tick for all of them instead of once per robot."""
+
+    def __init__(self, args, robots: list[Robot], link: Link, log: Logger):
+        self.args = args
+        self.robots = robots
+        self.link = link
+        self.log = log
+        self.realtime = bool(args.realtime)
+        self.mode = "realtime" if self.realtime else "lockstep"
+        self.dt = robots[0].dt
+        self.stop = False  # a signal: stop whatever the robots are doing
+        self.late_ms: list[float] = []
+        self.misses = 0
+        self.skipped_ticks = 0
+        self.first_reset_wall: float | None = None
+        self.first_reset_cpu: float | None = None
+        self.stepped_wall = 0.0
+        self.stepped_cpu = 0.0  # this process's CPU seconds (user + system) over the same span
+        self.needs_repair = False
+        self.host_ticks = 0
+        for r in robots:
+            r.on_first_reset = self._first_reset
+        self.route = {}  # Redis key -> (robot, "ctl" | "cmd")
+        for r in robots:
+            self.route[r.keys.ctl.encode()] = (r, "ctl")
+            self.route[r.keys.cmd.encode()] = (r, "cmd")
+        self.list_keys = [k for r in robots for k in (r.keys.cmd, r.keys.ctl, r.keys.state)]
+        self.started = time.monotonic()
+
+    def _first_reset(self) -> None:
+        if self.first_reset_wall is None:
+            self.first_reset_wall = time.monotonic()
+            self.first_reset_cpu = time.process_time()
+
+    @property
+    def live(self) -> list[Robot]:
+        return [] if self.stop else [r for r in self.robots if not r.stop]
+
+    # --- Redis, batched ---------------------------------------------------------------------------------------------
+    def _pop_all(self, r, robots):
+        p = r.pipeline(transaction=True)  # everything queued, atomically; a flood is cut to the newest LIST_CAP
+        for rb in robots:
+            p.lrange(rb.keys.ctl, -P.LIST_CAP, -1)
+            p.delete(rb.keys.ctl)
+            p.lrange(rb.keys.cmd, -P.LIST_CAP, -1)
+            p.delete(rb.keys.cmd)
+        out = p.execute(raise_on_error=False)
+        if any(isinstance(x, Exception) for x in out):  # a key of the wrong type: use what came, then repair
+            self.link.errors += 1
+            self.needs_repair = True
+            out = [x if not isinstance(x, Exception) else [] for x in out]
+        return out
+
+    def _drain_all(self, robots) -> None:
+        out = self.link.call(lambda r: self._pop_all(r, robots))
+        for i, rb in enumerate(robots):
+            ctl, _, cmd, _ = out[4 * i : 4 * i + 4]
+            rb.drain(ctl, cmd)
+        self._repair_if_needed()
+
+    def _repair_if_needed(self) -> None:
+        if self.needs_repair:
+            self.needs_repair = False
+            self.link.repair(self.list_keys)
+
+    def push_states(self, robots=None) -> None:
+        """Send every robot's unsent state in one round trip."""
+        todo = [r for r in (robots or self.robots) if r.unsent and r.last_state is not None]
+        if not todo:
             return
-        self.publish("missing", -1, self.stand)
-        t_start, cpu_start = time.monotonic(), time.process_time()
-        if self.realtime:
-            self._run_realtime()
-        else:
-            while not self.stop:
-                episode = self.episode
-                t_wait = time.perf_counter()
-                self.gather_lockstep()
-                if self.episode == episode and self.episode:
-                    self.timing["answer_ms"].append((time.perf_counter() - t_wait) * 1e3)
-                if self.tick % 10 == 5:
-                    self.link.probe()
-                if self.stop:
-                    break
-                if self.episode == 0 or self.episode != episode:
-                    continue  # idle, or just reset: wait for the answer to the new episode's first state
-                self.step()
-        end = time.monotonic()
-        self.stepped_wall = end - (self.first_reset_wall or t_start)
-        self.stepped_cpu = time.process_time() - (self.first_reset_cpu or cpu_start)
+
+        def push(r):
+            p = r.pipeline(transaction=False)
+            for rb in todo:
+                rb.state_ops(p)
+            return p.execute()
+
+        try:
+            self.link.call(push)
+            for rb in todo:
+                rb.unsent = False
+        except Refused:
+            self.link.repair(self.list_keys)
+        except Down:
+            pass
+
+    def republish(self, robots) -> None:
+        for r in robots:
+            r.unsent = r.last_state is not None
+        self.push_states(robots)
+
+    def _push_and_wait(self, r, wait: float, robots):
+        """Lockstep: the states not yet sent and the wait for the first answer in one round trip."""
+        keys = [k for rb in robots for k in (rb.keys.ctl, rb.keys.cmd)]
+        todo = [rb for rb in self.robots if rb.unsent and rb.last_state is not None]
+        if todo:
+            p = r.pipeline(transaction=False)
+            for rb in todo:
+                rb.state_ops(p)
+            p.blpop(keys, timeout=wait)
+            item = p.execute()[-1]
+            for rb in todo:
+                rb.unsent = False
+            return item
+        return r.blpop(keys, timeout=wait)
+
+    # --- lockstep -----------------------------------------------------------------------------------------------------
+    def gather_lockstep(self) -> list[Robot]:
+        """Wait until every live robot that has something to simulate has its answer (or gave up on it); those step."""
+        now = time.monotonic()
+        for r in self.live:
+            r.arm(now)
+        while True:
+            live = self.live
+            waiting = [r for r in live if not r.idle and not r.answered]
+            ready = [r for r in live if not r.idle and r.answered]
+            if not live or (ready and not waiting):
+                return ready
+            now = time.monotonic()
+            nearest = min([r.deadline for r in waiting] + [r.resend_at for r in live])
+            wait = max(0.001, nearest - now)
+            try:
+                item = self.link.call(lambda c: self._push_and_wait(c, wait, live), measure=False)
+                if item is not None:
+                    robot, kind = self.route[item[0]]
+                    if kind == "ctl":
+                        robot.control(item[1])
+                    else:
+                        robot.accept(item[1])
+                    self._drain_all(live)
+            except Refused:
+                self.link.repair(self.list_keys)
+                time.sleep(0.01)
+            except Down:
+                # lockstep time stands still while Redis is away; then re-publish (a restarted Redis is empty)
+                try:
+                    self.link.wait(lambda c: c.ping(), should_stop=lambda: not self.live)
+                except Down:
+                    return []  # stopping
+                self.republish(self.live)
+                now = time.monotonic()
+                for r in self.live:
+                    r.arm(now)
+                continue
+            now = time.monotonic()
+            stale = [r for r in self.live if now >= r.resend_at and (r.idle or not r.answered)]
+            if stale:
+                self.republish(stale)
+                for r in stale:
+                    r.counts["resends"] += 1
+                    r.resend_at = now + self.args.resend_s
+            for r in self.live:
+                if not r.idle and not r.answered and now >= r.deadline:
+                    r.give_up()
+
+    def _run_lockstep(self) -> None:
+        while self.live:
+            t_wait = time.perf_counter()
+            ready = self.gather_lockstep()
+            answer_ms = (time.perf_counter() - t_wait) * 1e3
+            self.host_ticks += 1
+            if self.host_ticks % 10 == 5:
+                self.link.probe()
+            for r in ready:
+                r.timing["answer_ms"].append(answer_ms)
+                r.step()
+
+    # --- real time ------------------------------------------------------------------------------------------------------
+    def gather_realtime(self) -> None:
+        try:
+            self._drain_all(self.live)
+        except Refused:
+            self.link.repair(self.list_keys)
+        except Down:
+            pass
 
     def _run_realtime(self) -> None:
         period = self.dt
         next_t = time.monotonic()
-        while not self.stop:
+        while self.live:
             now = time.monotonic()
-            self._late_ms = (now - next_t) * 1e3
-            self.timing["late_ms"].append(self._late_ms)
-            episode = self.episode
+            late = (now - next_t) * 1e3
+            self.late_ms.append(late)
+            episodes = [r.episode for r in self.robots]
             self.gather_realtime()
-            if self.stop:
-                break
-            if self.episode == episode:
-                self.step()
+            for r, episode in zip(self.robots, episodes):
+                if not r.stop and r.episode == episode:  # not on the tick of a reset
+                    r.late_ms = late
+                    r.step()
+            self.push_states()
             done = time.monotonic()
             if done > next_t + period:
                 self.misses += 1
@@ -492,52 +568,70 @@ class SimServer:
             if delay > 0:
                 time.sleep(delay)
 
+    def run(self) -> None:
+        w = self.robots[0].world
+        self.log(f"{self.mode} sim server, {len(self.robots)} robot{'s' if len(self.robots) > 1 else ''}: {w.path.name}, "
+                 f"dt {w.physics.dt} x {w.substeps}, Redis {self.link.url} prefix '{self.args.prefix}'")
+        try:
+            self.link.wait(lambda r: r.ping(), should_stop=lambda: not self.live)
+        except Down:
+            return
+        for r in self.robots:
+            r.publish("missing", -1, r.stand)
+        self.push_states()
+        t_start, cpu_start = time.monotonic(), time.process_time()
+        if self.realtime:
+            self._run_realtime()
+        else:
+            self._run_lockstep()
+        end = time.monotonic()
+        self.stepped_wall = end - (self.first_reset_wall or t_start)
+        self.stepped_cpu = time.process_time() - (self.first_reset_cpu or cpu_start)
+
+    # --- report -----------------------------------------------------------------------------------------------------------
     def summary(self) -> dict:
-        t = self.timing
-        ticks = self.counts["ticks"]
-        sim_s = ticks * self.dt
+        rb = self.robots
+        timing = {k: [x for r in rb for x in r.timing[k]] for k in rb[0].timing}
+        counts = {k: ({kk: sum(r.counts[k][kk] for r in rb) for kk in v} if isinstance(v, dict) else sum(r.counts[k] for r in rb))
+                  for k, v in rb[0].counts.items()}
+        sim_s = counts["ticks"] * self.dt
+        a = self.args
         out = {
             "mode": self.mode,
-            "src": self.src,
-            "backend": self.args.backend,
-            "world": self.world.describe(),
+            "src": rb[0].src,
+            "robots": len(rb),
+            "backend": a.backend,
+            "world": rb[0].world.describe(),
             "control_dt": self.dt,
-            "max_cmd_age_ms": self.args.max_cmd_age_ms,
+            "max_cmd_age_ms": a.max_cmd_age_ms,
             "injected": {
-                "cmd_latency_ms": self.args.cmd_latency_ms, "obs_delay_ms": self.args.obs_delay_ms,
-                "obs_delay_physics_steps": self.obs_delay_steps, "drop_cmd": self.args.drop_cmd,
-                "drop_action": self.args.drop_action, "sensor_noise_x_training": self.args.sensor_noise,
+                "cmd_latency_ms": a.cmd_latency_ms, "obs_delay_ms": a.obs_delay_ms,
+                "obs_delay_physics_steps": rb[0].obs_delay_steps, "drop_cmd": a.drop_cmd,
+                "drop_action": a.drop_action, "sensor_noise_x_training": a.sensor_noise,
             },
-            "privileged_from_sim": self.privileged is not None,
+            "privileged_from_sim": rb[0].privileged is not None,
             "scheduling": scheduling(),
-            "counts": self.counts,
+            "counts": counts,
             "sim_s": round(sim_s, 3),
             "wall_s": round(self.stepped_wall, 3),
             "realtime_factor": round(sim_s / self.stepped_wall, 2) if self.stepped_wall > 0 else None,
             "cpu_s": round(self.stepped_cpu, 3),
-            "policy_ms": {"p50": _pct(t["policy_ms"], 50), "p99": _pct(t["policy_ms"], 99)},
-            "physics_ms": {"p50": _pct(t["physics_ms"], 50), "p99": _pct(t["physics_ms"], 99)},
-            "work_ms": {"p50": _pct(t["work_ms"], 50), "p99": _pct(t["work_ms"], 99), "max": _pct(t["work_ms"], 100)},
+            "policy_ms": {"p50": _pct(timing["policy_ms"], 50), "p99": _pct(timing["policy_ms"], 99)},
+            "physics_ms": {"p50": _pct(timing["physics_ms"], 50), "p99": _pct(timing["physics_ms"], 99)},
+            "work_ms": {"p50": _pct(timing["work_ms"], 50), "p99": _pct(timing["work_ms"], 99), "max": _pct(timing["work_ms"], 100)},
             "redis": self.link.stats(),
         }
         if not self.realtime:
-            out["answer_ms"] = {"p50": _pct(t["answer_ms"], 50), "p99": _pct(t["answer_ms"], 99)}
-        if self.realtime:
-            n = max(len(t["late_ms"]), 1)
-            late = np.abs(np.array(t["late_ms"])) if t["late_ms"] else np.zeros(1)
+            out["answer_ms"] = {"p50": _pct(timing["answer_ms"], 50), "p99": _pct(timing["answer_ms"], 99)}
+        else:
+            n = max(len(self.late_ms), 1)
+            late = np.abs(np.array(self.late_ms)) if self.late_ms else np.zeros(1)
             out["realtime"] = {
-                "ticks": len(t["late_ms"]), "deadline_misses": self.misses, "miss_fraction": round(self.misses / n, 6),
+                "ticks": len(self.late_ms), "deadline_misses": self.misses, "miss_fraction": round(self.misses / n, 6),
                 "skipped_ticks": self.skipped_ticks,
                 "start_jitter_ms": {"p50": _pct(late, 50), "p99": _pct(late, 99), "max": _pct(late, 100)},
             }
         return out
-
-    def close(self) -> None:
-        if self.video:
-            self.video.save(self.out / "video.gif" if self.out else None, self.log)
-        if self.out:
-            self._csv_file.close()
-            (self.out / "sim_summary.json").write_text(json.dumps(self.summary(), indent=1))
 
 
 class VideoRecorder:
@@ -591,6 +685,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", default="onnx", choices=("onnx", "jit", "torchscript"))
     p.add_argument("--mjcf", default=None, help="robot model (default: the export's training model)")
     p.add_argument("--realtime", action="store_true", help="tick by the wall clock (default: lockstep)")
+    p.add_argument("--robots", type=int, default=1, help="robots in this process, each on <prefix>:r<k> with its own planner (1: <prefix>)")
     p.add_argument("--physics-dt", type=float, default=0.001)
     p.add_argument("--integrator", default="Euler")
     p.add_argument("--solver", default="Newton")
@@ -629,14 +724,20 @@ def main(argv: list[str] | None = None) -> int:
                 raise MetadataError(f"{facts.path}: no robot.mjcf; give --mjcf")
             mjcf = Path(facts.mjcf)
             mjcf = mjcf if mjcf.is_absolute() else PROJECT_ROOT / mjcf
+        if args.robots < 1:
+            raise ValueError(f"--robots must be >= 1, got {args.robots}")
         physics = Physics(args.physics_dt, args.integrator, args.solver, args.cone, args.iterations, args.ls_iterations)
-        world = World(facts, mjcf, physics)
-        ctrl = load_controller(args.exported, args.backend, facts.joint_names, threads=args.threads)
+        worlds = [World(facts, mjcf, physics) for _ in range(args.robots)]
+        ctrls = [load_controller(args.exported, args.backend, facts.joint_names, threads=args.threads) for _ in range(args.robots)]
     except (MetadataError, WorldError, ControllerError, ValueError) as e:
         log(f"error: {e}")
         return 2
     link = Link(args.redis_url, "sim", socket_timeout=max(1.0, args.resend_s + 1.0) if not args.realtime else 0.05, log=log)
-    server = SimServer(args, world, ctrl, link, log)
+    ticks = TickLog(out)
+    robots = [Robot(args, w, c, link, robot_keys(args.prefix, k, args.robots), k, log, ticks.writer) for k, (w, c) in enumerate(zip(worlds, ctrls))]
+    if args.video:
+        robots[0].video = VideoRecorder(worlds[0], args)
+    server = SimServer(args, robots, link, log)
 
     def on_signal(signum, frame):
         server.stop = True
@@ -646,7 +747,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         server.run()
     finally:
-        server.close()
+        if robots[0].video:
+            robots[0].video.save(out / "video.gif" if out else None, log)
+        ticks.close()
+        if out:
+            (out / "sim_summary.json").write_text(json.dumps(server.summary(), indent=1))
         link.close()
     s = server.summary()
     log(f"done: {s['counts']['ticks']} ticks, {s['sim_s']} s simulated in {s['wall_s']} s (x{s['realtime_factor']}), "
