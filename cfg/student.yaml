@@ -63,6 +63,7 @@ student:
     learning_rate: 1.0e-3
     max_grad_norm: 1.0
     save_dataset: true              # dagger_dataset.pt next to the checkpoints, restored on resume
+    mirror: false                   # also fit every sample's left-right mirror image (mdp.symmetry; MLP, no estimator)
     failure:                        # failure states, kept preferentially when the dataset must evict
       fall_lookback_steps: 25       # the steps up to a fall (0.5 s at 50 Hz)
       max_lin_vel_error: 0.35       # m/s, smoothed |v_ref - v|_xy above which a state counts as failing

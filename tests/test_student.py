@@ -147,6 +147,26 @@ def test_dagger_student_with_a_velocity_estimator_logs_and_aggregates_it_and_sti
     assert torch.equal(a, b)  # the target is a label, never an input
 
 
+def test_dagger_mirror_fits_both_images_and_is_refused_where_it_does_not_apply(logs, capsys, monkeypatch):
+    from twist_lmo import student_algos
+
+    seen = []
+    real = student_algos.mirror_augment
+
+    def spy(env, obs, actions):
+        out = real(env, obs, actions)
+        seen.append((obs["policy"].shape[0], out[0]["policy"].shape[0], torch.equal(out[1][: len(actions)], actions)))
+        return out
+
+    monkeypatch.setattr(student_algos, "mirror_augment", spy)
+    assert run_student("s_mirror", "student.dagger.mirror=true", "train.max_iterations=2", "student.dagger.num_updates=2",
+                       "student.dagger.mini_batch_size=64") == 0
+    assert seen and all(n2 == 2 * n and same for n, n2, same in seen)  # every DAgger batch, with its mirror image appended
+    assert run_student("s_bad", "student.dagger.mirror=true", "student.policy=gru", "env.short_history_length=0") == 2
+    assert "student.dagger.mirror mirrors single frames of an MLP student's dataset (got student.policy=gru)" in capsys.readouterr().err
+    assert not (logs / "s_bad").exists()
+
+
 def test_estimator_is_trained_by_its_own_loss_only():
     obs = TensorDict({"policy": torch.randn(256, 10), ESTIMATE_TARGET: torch.zeros(256, 3)}, batch_size=[256])
     obs[ESTIMATE_TARGET] = obs["policy"][:, :3] * 0.5 - obs["policy"][:, 3:6]  # a function of the inputs

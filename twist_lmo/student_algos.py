@@ -33,6 +33,7 @@ from tensordict import TensorDict
 
 from twist_lmo.config import ConfigError
 from twist_lmo.estimator import ESTIMATE_TARGET
+from twist_lmo.mdp.symmetry import mirror_augment
 
 TEACHER_ACTION = "teacher_action"
 SHAPES = ("constant", "linear", "cosine")
@@ -386,6 +387,7 @@ class DAgger:
         failure: dict | None = None,
         label_group: str = TEACHER_ACTION,
         estimator_weight: float = 0.0,
+        mirror=None,
         seed: int = 0,
         device: str = "cpu",
         multi_gpu_cfg: dict | None = None,
@@ -407,6 +409,7 @@ class DAgger:
         lim = [f.get("max_lin_vel_error"), f.get("max_yaw_rate_error"), f.get("max_height_error")]
         self.error_limits = torch.tensor([float("inf") if v is None else float(v) for v in lim], device=device)
         self.groups = list(actor.obs_groups)
+        self.mirror = mirror  # (obs, labels) -> both with their left-right mirror images appended (mdp.symmetry)
         self.estimates = hasattr(actor, "estimate_loss")  # twist_lmo.estimator: its target is aggregated too
         self.estimator_weight = float(estimator_weight)
         if self.estimates:
@@ -477,6 +480,8 @@ class DAgger:
     # --- learning ------------------------------------------------------------------------------------------------
     def _loss_on_steps(self) -> tuple[torch.Tensor, torch.Tensor | None]:
         obs, labels = self.dataset.sample_steps(self.mini_batch_size)
+        if self.mirror is not None:
+            obs, labels = self.mirror(obs, labels)
         behaviour = _mse(self.actor(obs), labels)
         return behaviour, self.actor.estimate_loss(obs) if self.estimates else None
 
@@ -573,6 +578,8 @@ class DAgger:
         cfg["obs_groups"] = resolve_obs_groups(obs, cfg["obs_groups"], ["actor"])
         actor = actor_class(obs, cfg["obs_groups"], "actor", env.num_actions, **actor_cfg).to(device)
         print(f"Student Model: {actor}")
+        if alg_cfg.pop("mirror", False):  # (student.validate_student_cfg refused it for RNN and estimating actors)
+            alg_cfg["mirror"] = lambda o, a: mirror_augment(env, o, a)
         return alg_class(
             actor, env.num_envs, cfg["num_steps_per_env"], obs, env.num_actions,
             device=device, multi_gpu_cfg=cfg.get("multi_gpu"), **alg_cfg,
