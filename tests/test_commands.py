@@ -100,6 +100,11 @@ def test_sampler_puts_the_configured_share_of_squats_at_the_bottom_height(cfg, s
     assert np.all((sampler.u[:, 3] >= spec.height_range[0]) & (sampler.u[:, 3] < spec.height_range[1]))
 
 
+def test_a_run_saved_before_the_bottom_share_existed_keeps_uniform_squats(cfg, spec):
+    del cfg["env"]["commands"]["sampler"]["squat_bottom_p"]
+    assert CommandSampler(cfg, spec, 4, np.random.default_rng(0)).squat_bottom_p == 0.0
+
+
 def test_sampler_refuses_a_bottom_share_outside_0_1(cfg, spec):
     from twist_lmo.config import ConfigError
 

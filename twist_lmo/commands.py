@@ -196,7 +196,7 @@ class CommandSampler:
         self.kind_p = w / w.sum()
         self.single_axis_p = float(c["single_axis_p"])
         self.move_squat_p = float(c["move_squat_p"])
-        self.squat_bottom_p = float(c["squat_bottom_p"])
+        self.squat_bottom_p = float(c.get("squat_bottom_p", 0.0))  # runs saved before it existed: uniform heights
         if not 0.0 <= self.squat_bottom_p <= 1.0:
             raise ConfigError(f"config key 'env.commands.sampler.squat_bottom_p' must lie in [0, 1], got {self.squat_bottom_p}")
         self.speed_range = require_range(cfg, "env.commands.sampler.speed_scale", 0.0)

@@ -181,7 +181,7 @@ def validate_student_cfg(cfg: dict) -> None:
             f"student.estimator.enabled needs student.algo=dagger and student.policy=mlp "
             f"(got {s['algo']}, {s['policy']}): DAgger's loss is where the estimate is supervised"
         )
-    if s["algo"] == "dagger" and s["dagger"]["mirror"] and (s["policy"] != "mlp" or estimator_enabled(cfg)):
+    if s["algo"] == "dagger" and s["dagger"].get("mirror", False) and (s["policy"] != "mlp" or estimator_enabled(cfg)):
         raise ConfigError(
             f"student.dagger.mirror mirrors single frames of an MLP student's dataset (got student.policy={s['policy']}"
             f"{', the estimator on' if estimator_enabled(cfg) else ''}): set student.dagger.mirror=false"
