@@ -122,6 +122,9 @@ env:
     enabled: true
     interval_s: [4.0, 8.0]
     max_velocity: 0.5               # m/s added to the base, uniform per axis (at disturbance level 1)
+    force_n: 0.0                    # and/or a torso force |F| = U(0.5, 1) x force_n, random horizontal direction,
+    torque_nm: 0.0                  #   with a yaw torque U(-1, 1) x torque_nm, held duration_s (the shape of
+    duration_s: 0.1                 #   wbvla_table3's pushes: 150 N, 30 N m, 0.1 s)
 
   randomization:                    # applied per env at reset; each switchable
     friction: {enabled: true, range: [0.4, 1.25]}

@@ -112,6 +112,29 @@ def test_falling_robot_terminates():
     assert done_seen.all()
 
 
+def test_torso_pushes_are_held_for_their_duration_and_scaled_by_the_disturbance():
+    over = ["env.threads=1", "env.push.max_velocity=0", "env.push.force_n=150", "env.push.torque_nm=30", "env.push.interval_s=[0.02,0.02]",
+            "env.push.duration_s=0.06"]
+    env = LmoEnv(load_config("env", over), num_envs=64)
+    env.set_curriculum_level(2.0)  # full disturbance, no assist
+    torso = env.robot.torso_body_id
+    xfrc = env.batch.bind("xfrc_applied")
+    env.step(np.zeros((64, 12)))
+    w = xfrc[:, torso].copy()
+    f = np.hypot(w[:, 0], w[:, 1])
+    assert np.all((f >= 75 - 1e-9) & (f <= 150 + 1e-9)) and np.all(np.abs(w[:, 5]) <= 30) and np.all(w[:, 2:5] == 0)
+    env.push_timer[:] = 10.0  # no new push: this one is held for 0.06 s (3 control steps), then released
+    for _ in range(2):
+        env.step(np.zeros((64, 12)))
+        assert np.array_equal(xfrc[:, torso], w)
+    env.step(np.zeros((64, 12)))
+    assert not xfrc[:, torso].any()
+    env.set_curriculum_level(1.0)  # no disturbance yet: the same pushes are zero
+    env.push_timer[:] = 0.0
+    env.step(np.zeros((64, 12)))
+    assert not xfrc[:, torso, :3].any()
+
+
 def test_time_out_is_reported_as_truncation():
     cfg = load_config("env", ["env.threads=1", "env.episode_length_s=0.2", "env.push.enabled=false"])
     env = LmoEnv(cfg, num_envs=3)

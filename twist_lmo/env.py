@@ -178,7 +178,9 @@ class LmoEnv:
         self.termination_terms = _weighted_terms(e["terminations"], termination_terms.TERMS, "env.terminations")
         self.event_terms = _enabled_events(e["randomization"])
         self._noise_enabled = bool(e["observation_noise"])
-        self._push = e["push"]
+        p = e["push"]  # runs saved before torso pushes existed pushed by velocity only
+        self._push = {**p, "force_n": float(p.get("force_n", 0.0)), "torque_nm": float(p.get("torque_nm", 0.0)),
+                      "duration_s": float(p.get("duration_s", 0.1))}
         soft = float(e["soft_joint_limit"])
         mid, half = r.joint_range.mean(1), (r.joint_range[:, 1] - r.joint_range[:, 0]) / 2
         self._soft_limits = np.stack([mid - soft * half, mid + soft * half], 1)
@@ -210,12 +212,15 @@ class LmoEnv:
         self.prev_foot_pos = np.zeros((n, 2, 3))
         self.prev_joint_vel = np.zeros((n, j))
         self.push_timer = np.zeros(n)
+        self.push_wrench = np.zeros((n, 6))  # torso wrench of the current push, world frame
+        self.push_left = np.zeros(n)  # s it is still held
+        self._pushed = False
         self.episode_sums = {name: np.zeros(n) for name, *_ in self.reward_terms}
         self.curriculum = Curriculum(self.cfg, self.max_episode_length)
         a = self.cfg["env"].get("assist", {"stiffness": 0.0, "damping": 0.0})  # runs saved before the assist existed had none
         self._assist_gains = (float(a["stiffness"]), float(a["damping"]))
         self._assisted = False
-        self._assist_body = self.robot.torso_body_id  # measured: on the light pelvis the held torque oscillates
+        self._torso_body = self.robot.torso_body_id  # assist and pushes: on the light pelvis the held torque oscillates (measured)
         self.set_curriculum_level(self.curriculum.level)
         self._frame_scale = pol.vector("scale")
         self._frame_clip = pol.vector("clip")
@@ -294,6 +299,7 @@ class LmoEnv:
         self.prev_foot_pos[ids] = self._site_xpos[ids][:, r.foot_site_ids]
         self.prev_joint_vel[ids] = 0.0
         self.push_timer[ids] = rng.uniform(*self._push["interval_s"], n)
+        self.push_left[ids] = 0.0
         ctrl = self._ctrl[ids]
         ctrl[:, r.actuator_ids] = r.default_joint_pos
         self._ctrl[ids] = ctrl
@@ -336,7 +342,7 @@ class LmoEnv:
         )
         ctrl[:, r.actuator_ids[r.upper_idx]] = self.upper_body.step(self.dt)
         self._apply_pushes()
-        self._apply_assist()
+        self._apply_torso_wrench()
         self.batch.step(nstep=self.decimation, stage=mujoco.mjtStage.mjSTAGE_VEL)
         self.episode_length_buf += 1
         self.gait_phase = np.mod(self.gait_phase + self.dt / self.gait_period, 1.0)
@@ -370,27 +376,47 @@ class LmoEnv:
         obs = self._observe(s, reset_ids=done_ids)
         return obs, rewards, dones, extras
 
-    def _apply_assist(self) -> None:
-        """The curriculum's upright assist on the torso (curriculum.upright_assist_torque), held for the step."""
+    def _apply_torso_wrench(self) -> None:
+        """The torso's external wrench: the upright assist's torque plus any push being held."""
         on = self.assist > 0.0 and self._assist_gains[0] > 0.0
-        if not (on or self._assisted):
-            return
-        s = self.state  # (evaluation never assists: its torso wrenches stay untouched)
-        torque = self.assist * upright_assist_torque(s.base_rot, s.base_ang_vel, *self._assist_gains) if on else 0.0
-        self._xfrc[:, self._assist_body, 3:6] = torque
-        self._assisted = on
+        pushing = self.push_left > 1e-9  # (held for whole control steps: duration_s / dt of them)
+        if not (on or self._assisted or self._pushed or pushing.any()):
+            return  # (evaluation never assists or pushes here: its torso wrenches stay untouched)
+        w = np.zeros((self.num_envs, 6))
+        if on:
+            s = self.state
+            w[:, 3:6] = self.assist * upright_assist_torque(s.base_rot, s.base_ang_vel, *self._assist_gains)
+        w[pushing] += self.push_wrench[pushing]
+        self._xfrc[:, self._torso_body] = w
+        self._assisted, self._pushed = on, bool(pushing.any())
+        self.push_left = np.maximum(self.push_left - self.dt, 0.0)
 
     def _apply_pushes(self) -> None:
-        if not self._push["enabled"]:
+        """Every interval_s, scaled by the disturbance level: a velocity kick on the base (up to max_velocity per
+        axis) and/or a torso wrench held for duration_s (|F| = U(0.5, 1) force_n in a random horizontal direction,
+        yaw torque U(-1, 1) torque_nm), the shape of the wbvla_table3 protocol's pushes."""
+        p = self._push
+        if not p["enabled"]:
             return
         self.push_timer -= self.dt
         due = np.flatnonzero(self.push_timer <= 0)
-        if len(due):
-            v = self._push["max_velocity"] * self.disturbance
+        if len(due) == 0:
+            return
+        k, rng, level = len(due), self.rng, self.disturbance
+        v = p["max_velocity"] * level
+        if v > 0:
             qvel = self._qvel[due]
-            qvel[:, :2] += self.rng.uniform(-v, v, (len(due), 2))
+            qvel[:, :2] += rng.uniform(-v, v, (k, 2))
             self._qvel[due] = qvel
-            self.push_timer[due] = self.rng.uniform(*self._push["interval_s"], len(due))
+        if p["force_n"] > 0 or p["torque_nm"] > 0:
+            f = p["force_n"] * level * rng.uniform(0.5, 1.0, k)
+            ang = rng.uniform(-np.pi, np.pi, k)
+            wrench = np.zeros((k, 6))
+            wrench[:, 0], wrench[:, 1] = f * np.cos(ang), f * np.sin(ang)
+            wrench[:, 5] = p["torque_nm"] * level * rng.uniform(-1.0, 1.0, k)
+            self.push_wrench[due] = wrench
+            self.push_left[due] = p["duration_s"]
+        self.push_timer[due] = rng.uniform(*p["interval_s"], k)
 
     def _episode_log(self, done_ids: np.ndarray, terminated: np.ndarray) -> dict:
         if len(done_ids) == 0:
