@@ -4,8 +4,9 @@
   raw_physics_steps_per_s (mujoco.batch stepping alone, constant controls: the ceiling),
   env_steps_per_s (the full LmoEnv step with random actions: observations with history, rewards, resets,
   randomization, upper-body stream) and naive_loop_steps_per_s (a Python loop of mj_step over N MjData).
-- train: train_steps_per_s of the whole training loop (collection + PPO update) with the teacher config,
-  next to raw_physics_steps_per_s at the same N and threads.
+- train: train_steps_per_s of the whole training loop (collection + PPO update) with the teacher config (plus any
+  ``key=value`` overrides), next to raw_physics_steps_per_s at the same N and threads, and the share of the loop's
+  time each half took.
 - policy: batch-1 latency of an exported controller (see twist_lmo/deploy_bench.py).
 
 Counts are control steps (one env advanced by ``decimation`` physics substeps).
@@ -97,21 +98,30 @@ def bench_env(num_envs: int, threads: int, seconds: float = 6.0) -> dict:
     }
 
 
-def bench_train(num_envs: int | None, threads: int, iterations: int = 3, device: str = "cpu") -> dict:
+def bench_train(num_envs: int | None, threads: int, iterations: int = 3, device: str = "cpu", overrides: list[str] = ()) -> dict:
     os.environ.setdefault("TWIST_LMO_LOGS", tempfile.mkdtemp(prefix="twist_lmo_bench_"))
     from twist_lmo.train import build_runner  # noqa: PLC0415
 
-    overrides = [f"env.threads={threads}", "train.eval_interval=0", "train.max_minutes=0"]
+    fixed = [f"env.threads={threads}", "train.eval_interval=0", "train.max_minutes=0"]
     if num_envs:
-        overrides.append(f"env.num_envs={num_envs}")
-    cfg = load_config("teacher", overrides)
+        fixed.append(f"env.num_envs={num_envs}")
+    cfg = load_config("teacher", [*overrides, *fixed])
     runner, env = build_runner(cfg, "bench_train", device)
     n = env.num_envs
     steps_per_iter = n * cfg["train"]["runner"]["num_steps_per_env"]
     runner.learn(1, init_at_random_ep_len=True)  # warm-up
+    times = []  # (collection s, update s) per iteration, as rsl-rl's runner hands them to its logger
+    log = runner.logger.log
+
+    def timed_log(**kw):
+        times.append((kw["collect_time"], kw["learn_time"]))
+        return log(**kw)
+
+    runner.logger.log = timed_log
     t0 = time.perf_counter()
     runner.learn(iterations)
     train_rate = steps_per_iter * iterations / (time.perf_counter() - t0)
+    collect, learn = (sum(t[i] for t in times) for i in (0, 1))
     raw = raw_physics_rate(cfg, n, env.batch.nthread, 5.0)
     return {
         "num_envs": n,
@@ -120,7 +130,10 @@ def bench_train(num_envs: int | None, threads: int, iterations: int = 3, device:
         "train_steps_per_s": round(train_rate),
         "raw_physics_steps_per_s": round(raw),
         "train_over_raw": round(train_rate / raw, 3),
+        "collection_share": round(collect / (collect + learn), 3) if times else None,
+        "update_share": round(learn / (collect + learn), 3) if times else None,
         "device": device,
+        "overrides": list(overrides),
     }
 
 
@@ -138,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     pt.add_argument("--iterations", type=int, default=3)
     pt.add_argument("--device", default="cpu")
     pt.add_argument("--json", default=None)
+    pt.add_argument("overrides", nargs="*", help="teacher config overrides, key.sub=value")
     pp = sub.add_parser("policy", help="batch-1 latency of an exported controller")
     pp.add_argument("exported_dir")
     pp.add_argument("--json", default=None)
@@ -145,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.what == "env":
         result = bench_env(args.num_envs, args.threads, args.seconds)
     elif args.what == "train":
-        result = bench_train(args.num_envs, args.threads or os.cpu_count() or 1, args.iterations, args.device)
+        result = bench_train(args.num_envs, args.threads or os.cpu_count() or 1, args.iterations, args.device, args.overrides)
     else:
         from twist_lmo.deploy_bench import bench_policy  # noqa: PLC0415
 
