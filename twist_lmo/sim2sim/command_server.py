@@ -153,8 +153,8 @@ class Planner:
 class Lane(Planner):
     """One robot's planner inside a SuitePlayer: its share of the scenario x seed jobs, played one after the other.
 
-    A state machine the player's loop drives: ``on_state`` with every state of its robot, ``on_quiet`` after a
-    round trip that brought none; what it sends waits in ``outgoing`` for the player's next round trip.
+    A state machine the player's loop drives: ``on_state`` with every state of its robot, ``on_clock`` after every
+    round trip; what it sends waits in ``outgoing`` for the player's next round trip.
     """
 
     def __init__(self, args, facts, link, log, keys: P.Keys, jobs: list, results: dict, csv_writer=None):
@@ -221,13 +221,11 @@ class Lane(Planner):
         self.phase = "play"
         self._answer(st, now)
 
-    def on_state_raw(self, raw, now: float) -> bool:
-        """One message from the state list; False when it was refused (counted and logged by ``parse``)."""
+    def on_state_raw(self, raw, now: float) -> None:
+        """One message from the state list (a refused one is counted and logged by ``parse``)."""
         st = self.parse(raw)
-        if st is None:
-            return False
-        self.on_state(st, now)
-        return True
+        if st is not None:
+            self.on_state(st, now)
 
     def on_state(self, st: P.State, now: float) -> None:
         if self.phase == "reset":
@@ -264,8 +262,8 @@ class Lane(Planner):
         else:
             self._answer(st, now)
 
-    def on_quiet(self, now: float) -> None:
-        """No state this round trip: resend a reset, keep a real-time command fresh, or give up on a silent sim."""
+    def on_clock(self, now: float) -> None:
+        """Resend a reset, keep a real-time command fresh, or give up on a silent sim."""
         if self.phase == "reset":
             if now >= self.reset_deadline:
                 raise SimSilent(f"the sim server did not start episode {self.episode} ({self.job[2].name}) within {self.args.sim_timeout_s:g} s")
@@ -387,7 +385,6 @@ class SuitePlayer:
         try:
             while any(not ln.done or ln.outgoing for ln in lanes):
                 playing = [ln for ln in lanes if not ln.done]
-                got: set[int] = set()
                 try:
                     item = self.link.call(lambda r: self._round_trip(r, lanes, self.facts.control_dt if realtime else 0.5), measure=False)
                     if item is not None:
@@ -395,8 +392,7 @@ class SuitePlayer:
                         now = time.monotonic()
                         for ln, raws in [(by_key[item[0]], [item[1]]), *zip(playing, rest)]:
                             for raw in raws:
-                                if ln.on_state_raw(raw, now):
-                                    got.add(id(ln))
+                                ln.on_state_raw(raw, now)
                 except Refused:
                     self.link.repair([k for ln in lanes for k in (ln.keys.state, ln.keys.cmd)])
                     time.sleep(0.01)
@@ -404,8 +400,7 @@ class SuitePlayer:
                     time.sleep(min(max(self.link.next_try - time.monotonic(), 0.0), 0.5) + 0.001)
                 now = time.monotonic()
                 for ln in playing:
-                    if id(ln) not in got:
-                        ln.on_quiet(now)
+                    ln.on_clock(now)
                 rounds += 1
                 if rounds % 10 == 0:
                     self.link.probe()
