@@ -263,6 +263,49 @@ def test_bad_and_stale_commands_are_rejected_and_the_robot_stabilises(exports, r
     assert s["counts"]["control_rejected"] >= 1 and s["redis"]["errors"] >= 1
 
 
+def test_robots_of_one_sim_server_keep_their_streams_apart(exports, redis_server, tmp_path):
+    """Two robots in one process (--robots 2, keys <prefix>:r0 and :r1): a bad command to one stabilises that one only."""
+    exported = exports["student"]
+    facts = load_facts(exported)
+    keys = [P.Keys(f"t:two:r{k}") for k in range(2)]
+    client = redis.Redis.from_url(redis_server.url)
+    proc = start_sim(exported, redis_server.url, "t:two", tmp_path / "sim", "--realtime", "--robots", "2", "--sensor-noise", "0")
+    seq = iter(range(1, 10**6))
+    walk = [1, 0, 0, facts.spec.stand_height]
+    try:
+        for k in keys:
+            wait_state(client, k, lambda s: True, proc=proc)
+            client.rpush(k.ctl, P.encode({**P.header("reset", "test", next(seq), time.time()), "episode": 1, "scenario": "two", "seed": 0}))
+        for k in keys:
+            wait_state(client, k, lambda s: s.episode == 1, proc=proc)
+
+        def command(k):
+            st = latest(client, k)
+            return P.encode(P.command_message("test", next(seq), time.time(), 1, st.seq, st.sim_t, walk, "approach"))
+
+        deadline = time.monotonic() + 20
+        while not all(latest(client, k).fallback is None and latest(client, k).u[0] == 1 for k in keys):
+            assert time.monotonic() < deadline, "valid commands never applied"
+            for k in keys:
+                client.rpush(k.cmd, command(k))
+            time.sleep(0.01)
+        before = [latest(client, k).seq for k in keys]
+        client.rpush(keys[1].cmd, b"{not json")
+        st1 = wait_state(client, keys[1], lambda s: s.seq > before[1] and s.fallback == "invalid", proc=proc)
+        client.rpush(keys[0].cmd, command(keys[0]))  # robot 0's planner goes on as before
+        st0 = wait_state(client, keys[0], lambda s: s.seq > before[0] + 1, proc=proc)
+        assert st1.u.tolist() == [0.0, 0.0, 0.0, facts.spec.stand_height] and st0.fallback is None and st0.u[0] == 1
+        assert st0.src != st1.src
+        for k in keys:
+            client.rpush(k.ctl, P.encode(P.header("shutdown", "test-stop", 10**9, time.time())))
+        assert proc.wait(20) == 0, proc.stderr.read().decode()[-2000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    s = summary(tmp_path / "sim")
+    assert s["robots"] == 2 and s["counts"]["rejected"]["malformed"] == 1 and s["counts"]["resets"] == 2
+
+
 def test_killed_command_server_leaves_the_robot_stabilised(exports, redis_server, tmp_path, suite_file):
     exported = exports["student"]
     facts = load_facts(exported)
