@@ -3,8 +3,10 @@
 Plays scenario suites (the evaluation's YAML format) as a planner does: for each scenario × seed it asks the sim
 server to reset the robot, then answers every published robot state with the next command of a ScenarioPlayer —
 closed-loop on that state (the stop is sent when the remaining distance is within the braking distance), with the
-scenario's upper-body targets, payloads and pushes — and scores the run with the evaluation's metrics. Writes
-``cmd_ticks.csv`` and ``cmd_results.json`` into --out. ``--interactive`` drives the robot from the keyboard instead.
+scenario's upper-body targets, payloads and pushes — and scores the run with the evaluation's metrics. With
+``--robots K`` it drives the K robots of a sim server started with the same ``--robots K`` at once, its jobs split
+between them. Writes ``cmd_ticks.csv`` and ``cmd_results.json`` into --out. ``--interactive`` drives the robot from
+the keyboard instead.
 """
 
 from __future__ import annotations

@@ -1,9 +1,12 @@
-"""Sim server: ``python -m twist_lmo.sim2sim.sim_server --exported DIR [--realtime] [--mjcf PATH] [--backend onnx|jit]``.
+"""Sim server: ``python -m twist_lmo.sim2sim.sim_server --exported DIR [--realtime] [--robots K] [--mjcf PATH] [--backend onnx|jit]``.
 
 Loads the export through twist_lmo.deploy, runs its own MuJoCo (world.py), and per 50 Hz control tick: reads the
 newest command from Redis, validates it (protocol.py), falls back to stabilize [0, 0, 0, h_stand] when the command
 is missing, stale (older than --max-cmd-age-ms), invalid or unreachable, runs the policy on the robot's sensors,
 drives legs and upper body by PD for the physics substeps and publishes the robot state.
+
+With ``--robots K`` one process simulates K robots, each on its own keys (``<prefix>:r<k>``) and driven by its own
+planner, with their Redis traffic batched (one round trip per tick for all of them); they advance together.
 
 Lockstep (default): deterministic and as fast as possible — the sim publishes state k and waits for the command
 that answers it (re-publishing every --resend-s; after --lockstep-timeout-s it goes on without, as a robot would).
