@@ -41,7 +41,7 @@ env:
       segment_s: [1.5, 5.0]
       stand_p: 0.15
       squat_p: 0.15
-      squat_bottom_p: 0.5           # share of squat segments at the bottom height (t12 held 0.62 m with 3-6 steps)
+      squat_bottom_p: 0.0           # share of squat segments at the bottom height; 0.5 in t13 did not help (docs/teacher.md)
       move_p: 0.7
       single_axis_p: 0.7
       move_squat_p: 0.25
