@@ -431,16 +431,24 @@ class SimServer:
             self.needs_repair = False
             self.link.repair(self.list_keys)
 
+    @staticmethod
+    def _queue_unsent(p, robots) -> list[Robot]:
+        """Queue the unsent states of these robots in pipeline ``p``; returns the robots whose state it holds."""
+        todo = [rb for rb in robots if rb.unsent and rb.last_state is not None]
+        for rb in todo:
+            rb.state_ops(p)
+        return todo
+
     def push_states(self, robots=None) -> None:
         """Send every robot's unsent state in one round trip."""
-        todo = [r for r in (robots or self.robots) if r.unsent and r.last_state is not None]
+
+        todo = [rb for rb in (robots or self.robots) if rb.unsent and rb.last_state is not None]
         if not todo:
             return
 
         def push(r):
             p = r.pipeline(transaction=False)
-            for rb in todo:
-                rb.state_ops(p)
+            self._queue_unsent(p, todo)
             return p.execute()
 
         try:
@@ -459,18 +467,13 @@ class SimServer:
 
     def _push_and_wait(self, r, wait: float, robots):
         """Lockstep: the states not yet sent and the wait for the first answer in one round trip."""
-        keys = [k for rb in robots for k in (rb.keys.ctl, rb.keys.cmd)]
-        todo = [rb for rb in self.robots if rb.unsent and rb.last_state is not None]
-        if todo:
-            p = r.pipeline(transaction=False)
-            for rb in todo:
-                rb.state_ops(p)
-            p.blpop(keys, timeout=wait)
-            item = p.execute()[-1]
-            for rb in todo:
-                rb.unsent = False
-            return item
-        return r.blpop(keys, timeout=wait)
+        p = r.pipeline(transaction=False)
+        sent = self._queue_unsent(p, self.robots)
+        p.blpop([k for rb in robots for k in (rb.keys.ctl, rb.keys.cmd)], timeout=wait)
+        item = p.execute()[-1]
+        for rb in sent:
+            rb.unsent = False
+        return item
 
     # --- lockstep -----------------------------------------------------------------------------------------------------
     def gather_lockstep(self) -> list[Robot]:
