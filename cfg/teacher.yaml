@@ -29,10 +29,10 @@ train:
       obs_normalization: true
     algorithm:
       class_name: PPO
-      # bf16 autocast for the update (rsl-rl's use_mixed_precision) and 3 epochs: the loop runs at 0.63 of raw physics
-      # (fp32 with 5 epochs: 0.43; python -m twist_lmo.bench train, session 6); measured by the t14 run (docs/teacher.md)
-      use_mixed_precision: true
-      num_learning_epochs: 3
+      # bf16 autocast (rsl-rl's use_mixed_precision) with 3 epochs runs the loop at 0.63 of raw physics (these fp32
+      # 5 epochs: 0.43), but its 60-min teacher t14 passed 14/21 lmo_basic seeds against t12's 17/21 (docs/teacher.md)
+      use_mixed_precision: false
+      num_learning_epochs: 5
       num_mini_batches: 4
       clip_param: 0.2
       gamma: 0.99
