@@ -389,8 +389,8 @@ class SuitePlayer:
                 playing = [ln for ln in lanes if not ln.done]
                 try:
                     item = self.link.call(lambda r: self._round_trip(r, lanes, self.facts.control_dt if realtime else 0.5), measure=False)
-                    if item is not None:
-                        rest = self.link.call(lambda r: self._pop_rest(r, playing))
+                    if item is not None:  # the other lanes' states: one more trip (a lone lane waits for its next)
+                        rest = self.link.call(lambda r: self._pop_rest(r, playing)) if len(playing) > 1 else []
                         now = time.monotonic()
                         for ln, raws in [(by_key[item[0]], [item[1]]), *zip(playing, rest)]:
                             for raw in raws:

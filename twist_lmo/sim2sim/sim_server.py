@@ -498,7 +498,8 @@ class SimServer:
                         robot.control(item[1])
                     else:
                         robot.accept(item[1])
-                    self._drain_all(live)
+                    if any(not r.idle and not r.answered for r in self.live):  # the others' answers: one more trip
+                        self._drain_all(live)
             except Refused:
                 self.link.repair(self.list_keys)
                 time.sleep(0.01)
