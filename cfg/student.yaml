@@ -63,7 +63,8 @@ student:
     learning_rate: 1.0e-3
     max_grad_norm: 1.0
     save_dataset: true              # dagger_dataset.pt next to the checkpoints, restored on resume
-    mirror: false                   # also fit every sample's left-right mirror image (mdp.symmetry; MLP, no estimator)
+    mirror: true                    # also fit every sample's mirror image (mdp.symmetry): s17 17/21, s15 without 9/21;
+                                    #   MLP students without the estimator only (others train without it)
     failure:                        # failure states, kept preferentially when the dataset must evict
       fall_lookback_steps: 25       # the steps up to a fall (0.5 s at 50 Hz)
       max_lin_vel_error: 0.35       # m/s, smoothed |v_ref - v|_xy above which a state counts as failing

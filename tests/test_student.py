@@ -147,7 +147,7 @@ def test_dagger_student_with_a_velocity_estimator_logs_and_aggregates_it_and_sti
     assert torch.equal(a, b)  # the target is a label, never an input
 
 
-def test_dagger_mirror_fits_both_images_and_is_refused_where_it_does_not_apply(logs, capsys, monkeypatch):
+def test_dagger_mirror_fits_both_images_where_it_applies(logs, monkeypatch):
     from twist_lmo import student_algos
 
     seen = []
@@ -162,9 +162,13 @@ def test_dagger_mirror_fits_both_images_and_is_refused_where_it_does_not_apply(l
     assert run_student("s_mirror", "student.dagger.mirror=true", "train.max_iterations=2", "student.dagger.num_updates=2",
                        "student.dagger.mini_batch_size=64") == 0
     assert seen and all(n2 == 2 * n and same for n, n2, same in seen)  # every DAgger batch, with its mirror image appended
-    assert run_student("s_bad", "student.dagger.mirror=true", "student.policy=gru", "env.short_history_length=0") == 2
-    assert "student.dagger.mirror mirrors single frames of an MLP student's dataset (got student.policy=gru)" in capsys.readouterr().err
-    assert not (logs / "s_bad").exists()
+    from twist_lmo.student import dagger_mirror
+
+    cfg = load_config("student", ["student.dagger.mirror=true"])
+    assert dagger_mirror(cfg)
+    assert not dagger_mirror(load_config("student", ["student.dagger.mirror=true", "student.policy=gru"]))
+    assert not dagger_mirror(load_config("student", ["student.dagger.mirror=true", "student.estimator.enabled=true"]))
+    assert not dagger_mirror(load_config("student", ["student.dagger.mirror=false"]))
 
 
 def test_estimator_is_trained_by_its_own_loss_only():

@@ -170,6 +170,13 @@ def derive_actor_cfg(cfg: dict) -> None:
     }
 
 
+def dagger_mirror(cfg: dict) -> bool:
+    """Whether DAgger fits the mirror images too: asked for (student.dagger.mirror), and the student an MLP without
+    the estimator (a recurrent student's segments and the estimator's target have no mirror rule here)."""
+    s = cfg["student"]
+    return bool(s["dagger"].get("mirror", False)) and s["policy"] == "mlp" and not estimator_enabled(cfg)
+
+
 def validate_student_cfg(cfg: dict) -> None:
     s = cfg["student"]
     if s["algo"] not in ALGOS:
@@ -180,11 +187,6 @@ def validate_student_cfg(cfg: dict) -> None:
         raise ConfigError(
             f"student.estimator.enabled needs student.algo=dagger and student.policy=mlp "
             f"(got {s['algo']}, {s['policy']}): DAgger's loss is where the estimate is supervised"
-        )
-    if s["algo"] == "dagger" and s["dagger"].get("mirror", False) and (s["policy"] != "mlp" or estimator_enabled(cfg)):
-        raise ConfigError(
-            f"student.dagger.mirror mirrors single frames of an MLP student's dataset (got student.policy={s['policy']}"
-            f"{', the estimator on' if estimator_enabled(cfg) else ''}): set student.dagger.mirror=false"
         )
     groups = cfg["train"]["runner"]["obs_groups"]
     if list(groups["actor"]) != STUDENT_ACTOR_GROUPS:
@@ -408,6 +410,7 @@ def student_runner_cfg(cfg: dict, teacher: Teacher) -> dict:
         d = copy.deepcopy(s["dagger"])
         d.pop("save_dataset", None)
         d["failure"].pop("error_ema_s", None)
+        d["mirror"] = dagger_mirror(cfg)
         if estimator_enabled(cfg):
             d["estimator_weight"] = float(s["estimator"]["weight"])
         alg = {"class_name": ALGO_CLASSES[algo], "seed": int(cfg["train"]["seed"]), **d}

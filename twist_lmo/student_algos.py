@@ -578,7 +578,7 @@ class DAgger:
         cfg["obs_groups"] = resolve_obs_groups(obs, cfg["obs_groups"], ["actor"])
         actor = actor_class(obs, cfg["obs_groups"], "actor", env.num_actions, **actor_cfg).to(device)
         print(f"Student Model: {actor}")
-        if alg_cfg.pop("mirror", False):  # (student.validate_student_cfg refused it for RNN and estimating actors)
+        if alg_cfg.pop("mirror", False):  # (student.dagger_mirror: MLP students without the estimator only)
             alg_cfg["mirror"] = lambda o, a: mirror_augment(env, o, a)
         return alg_class(
             actor, env.num_envs, cfg["num_steps_per_env"], obs, env.num_actions,
