@@ -383,7 +383,7 @@ class SuitePlayer:
         for ln, first in zip(lanes, firsts):
             ln.start(first, now)
         realtime = firsts[0].mode == "realtime"
-        rounds = 0
+        rounds = written = 0
         try:
             while any(not ln.done or ln.outgoing for ln in lanes):
                 playing = [ln for ln in lanes if not ln.done]
@@ -406,8 +406,8 @@ class SuitePlayer:
                 rounds += 1
                 if rounds % 10 == 0:
                     self.link.probe()
-                if len(self.results) != getattr(self, "_written", 0):
-                    self._written = len(self.results)
+                if len(self.results) != written:
+                    written = len(self.results)
                     self._write(suites, seeds, lanes, t0)  # after every job: a run cut short keeps what it did
         finally:
             if self.csv:

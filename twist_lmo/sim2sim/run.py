@@ -212,11 +212,12 @@ def main(argv: list[str] | None = None) -> int:
 
     jobs = sum(len(s.scenarios) for s in suites) * args.seeds
     # lockstep: one pair per core, each sim server hosting several robots so that a tick's wake-ups and round trips
-    # are shared by all of them (docs/sim2sim.md has the measurements behind these defaults)
+    # are shared by all of them (docs/protocol.md, "Workers and robots", has the measurements behind these defaults)
     workers = args.workers if args.workers is not None else (1 if args.realtime else (os.cpu_count() or 1))
     workers = max(1, min(workers, jobs))
-    robots = args.robots if args.robots is not None else (1 if args.realtime else min(MAX_ROBOTS, -(-jobs // workers)))
-    robots = max(1, min(robots, -(-jobs // workers)))
+    jobs_per_worker = -(-jobs // workers)  # more robots than that would idle
+    robots = args.robots if args.robots is not None else (1 if args.realtime else MAX_ROBOTS)
+    robots = max(1, min(robots, jobs_per_worker))
     server = None
     procs: list[tuple[subprocess.Popen, subprocess.Popen]] = []
     t0 = time.monotonic()
