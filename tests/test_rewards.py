@@ -80,3 +80,20 @@ def test_gait_terms_are_gated_by_moving(base_state):
     assert np.all(R.feet_air_time(long_step, threshold=0.3) > 0)
     assert np.all(R.feet_air_time(crafted(long_step, moving=np.zeros(4, bool))) == 0)
     assert np.all(R.feet_phase(crafted(walking, moving=np.zeros(4, bool))) == 0)
+
+
+def test_a_term_may_enter_twice_under_another_name_with_its_own_parameters():
+    """``term:`` reuses a registered function: a fine heading kernel beside the coarse one, logged by its own name."""
+    from twist_lmo.config import ConfigError, load_config
+
+    fine = "env.rewards.track_heading_fine={term: track_heading_exp, weight: 0.5, sigma: 0.1}"
+    env = LmoEnv(load_config("env", ["env.threads=1", fine]), num_envs=2)
+    entries = {n: (fn, w, p) for n, fn, w, p in env.reward_terms}
+    assert entries["track_heading_fine"] == (R.track_heading_exp, 0.5, {"sigma": 0.1})
+    assert entries["track_heading_exp"][0] is R.track_heading_exp and entries["track_heading_exp"][2] == {"sigma": 0.3}
+    env.step(np.zeros((2, 12)))
+    assert "track_heading_fine" in env.episode_sums
+    off = crafted(env.state, heading_error=np.full(2, 0.15))
+    assert np.all(R.track_heading_exp(off, sigma=0.1) < R.track_heading_exp(off, sigma=0.3))
+    with pytest.raises(ConfigError, match=r"env.rewards.track_heading_fine.term': unknown term 'track_bogus'"):
+        LmoEnv(load_config("env", ["env.threads=1", "env.rewards.track_heading_fine={term: track_bogus}"]), num_envs=2)

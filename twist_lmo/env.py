@@ -88,19 +88,23 @@ def build_schema(cfg: dict, robot: Robot) -> ObsSchema:
 
 
 def _weighted_terms(section: dict, registry: dict, key: str) -> list[tuple[str, object, float, dict]]:
+    """``name: {weight, term, **params}`` entries; ``term`` (default: the name) picks the registered function, so
+    one function may enter twice with other parameters (a coarse and a fine tracking kernel)."""
     out = []
     for name, tcfg in section.items():
-        if name not in registry:
-            raise ConfigError(f"config key '{key}.{name}': unknown term; known: {sorted(registry)}")
         tcfg = dict(tcfg or {})
+        fn_name = tcfg.pop("term", name)
+        if fn_name not in registry:
+            where = f"{key}.{name}" if fn_name == name else f"{key}.{name}.term"
+            raise ConfigError(f"config key '{where}': unknown term '{fn_name}'; known: {sorted(registry)}")
         weight = tcfg.pop("weight", 1.0)
         if not isinstance(weight, (int, float)):
             raise ConfigError(f"config key '{key}.{name}.weight' must be a number, got {weight!r}")
-        accepted = set(inspect.signature(registry[name]).parameters) - {"s", "ctx", "ids", "rng"}
+        accepted = set(inspect.signature(registry[fn_name]).parameters) - {"s", "ctx", "ids", "rng"}
         unknown = set(tcfg) - accepted
         if unknown:
             raise ConfigError(f"config key '{key}.{name}' has unknown parameters {sorted(unknown)} (accepted: {sorted(accepted)})")
-        out.append((name, registry[name], float(weight), tcfg))
+        out.append((name, registry[fn_name], float(weight), tcfg))
     return out
 
 
