@@ -165,7 +165,7 @@ class LmoEnv:
         self.batch = mujoco.batch.Batch(model, self.num_envs, nthread=int(threads), persistent=True)
         b = self.batch
         self._qpos, self._qvel, self._ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
-        self._site_xpos, self._subtree_com = b.bind("site_xpos"), b.bind("subtree_com")
+        self._site_xpos, self._site_xmat, self._subtree_com = b.bind("site_xpos"), b.bind("site_xmat"), b.bind("subtree_com")
         self._sensordata, self._actuator_force = b.bind("sensordata"), b.bind("actuator_force")
         self._cvel, self._xfrc = b.bind("cvel"), b.bind("xfrc_applied")
         self._body_mass = b.expand("body_mass")
@@ -490,6 +490,7 @@ class LmoEnv:
             joint_torque=self._actuator_force[:, r.actuator_ids],
             foot_pos=foot_pos,
             foot_vel=foot_vel,
+            foot_up=self._site_xmat[:, r.foot_site_ids].reshape(-1, 2, 3, 3)[:, :, :, 2].copy(),
             foot_force=foot_force,
             foot_contact=contact,
             first_contact=first_contact,

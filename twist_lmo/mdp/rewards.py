@@ -146,6 +146,13 @@ def stand_still(s: State) -> np.ndarray:
 
 
 @term
+def feet_flat_l2(s: State) -> np.ndarray:
+    """Soles parallel to the ground (WholeBodyVLA's "feet flat"): a squatting policy otherwise ran one ankle into
+    its dorsiflexion limit and stood on that foot's toes, 6-10 degrees tilted, and stepped (t15 at iteration 520)."""
+    return np.sum(s.foot_up[:, :, :2] ** 2, axis=(1, 2))
+
+
+@term
 def feet_lateral_distance(s: State, min_distance: float = 0.16) -> np.ndarray:
     """Penalise feet closer than ``min_distance`` sideways, in the heading frame."""
     d = s.foot_pos[:, 0, :2] - s.foot_pos[:, 1, :2]

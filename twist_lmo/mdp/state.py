@@ -24,6 +24,7 @@ class State:
     joint_torque: np.ndarray  # (N,J) actuator forces
     foot_pos: np.ndarray  # (N,2,3) world
     foot_vel: np.ndarray  # (N,2,3) world, finite difference
+    foot_up: np.ndarray  # (N,2,3) world direction of each sole's normal (0, 0, 1 when flat)
     foot_force: np.ndarray  # (N,2) normal contact force
     foot_contact: np.ndarray  # (N,2) bool
     first_contact: np.ndarray  # (N,2) bool: contact force rose above the threshold this step
