@@ -67,11 +67,13 @@ def test_penalties_grow_with_the_fault(base_state):
     crossed[:, 0, 1], crossed[:, 1, 1] = -0.02, 0.02
     assert np.all(R.feet_lateral_distance(crafted(s, foot_pos=crossed, yaw=np.zeros(4))) > 0.15)
     assert np.all(R.termination(crafted(s, terminated=np.ones(4, bool))) == 1.0)
-    assert np.all(R.feet_flat_l2(s) < 0.012)  # the real model's soles after a reset (joint noise): within ~6 degrees
+    assert np.all(R.feet_flat_l2(crafted(s, foot_contact=np.ones((4, 2), bool))) < 0.012)  # the real model's soles after a reset (joint noise): within ~6 degrees
     tilt = np.radians(8.0)  # one sole pitched 8 degrees, as a squatting policy on its toes
     tipped = s.foot_up.copy()
     tipped[:, 0], tipped[:, 1] = [np.sin(tilt), 0.0, np.cos(tilt)], [0.0, 0.0, 1.0]
-    assert np.all(R.feet_flat_l2(crafted(s, foot_up=tipped)) == pytest.approx(np.sin(tilt) ** 2, abs=1e-3))
+    down = np.ones((4, 2), bool)
+    assert np.all(R.feet_flat_l2(crafted(s, foot_up=tipped, foot_contact=down)) == pytest.approx(np.sin(tilt) ** 2, abs=1e-3))
+    assert np.all(R.feet_flat_l2(crafted(s, foot_up=tipped, foot_contact=np.array([[False, True]] * 4))) < 1e-3)  # swing: free
 
 
 def test_gait_terms_are_gated_by_moving(base_state):

@@ -2,8 +2,10 @@
 
 Holds each LMO command for ``--hold`` seconds (one env per command, evaluation physics) and prints what the
 robot did: mean body velocity and yaw rate over the hold after the reference ramp, final pelvis height, final
-heading error against the integrated reference (leashed to the goal's 0.5 rad), falls, and the highest foot lift
-(a policy that never lifts a foot cannot walk, whatever its return).
+heading error against the integrated reference (leashed to the goal's 0.5 rad), falls, the highest foot lift
+(a policy that never lifts a foot cannot walk, whatever its return), and after the ramp the largest tilt of a sole
+on the ground and the smallest ankle-pitch margin to its soft limit (a squat held on one foot's toes, with that
+ankle at its limit, steps).
 A quicker and more telling read of a training run than its return: does it step, walk, turn and squat when told?
 """
 
@@ -18,9 +20,11 @@ from twist_lmo.commands import primitive_command
 from twist_lmo.config import ConfigError
 from twist_lmo.env import LmoEnv
 from twist_lmo.eval import evaluation_config, load_target
+from twist_lmo.robot import JOINTS
 from twist_lmo.runs import RunError
 
 RAMP_S = 1.5  # the reference reaches cruise speed within this; velocities are averaged after it
+ANKLE_PITCH = [JOINTS.index(n) for n in ("left_ankle_pitch_joint", "right_ankle_pitch_joint")]
 
 
 # name -> (primitive, sign): each held command is the one a planner sends for that primitive
@@ -33,7 +37,8 @@ PROBES = {
 
 def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None) -> dict[str, dict[str, float]]:
     """Per command: the reference it asks for and the measured mean vx, vy (body frame), yaw rate, final height,
-    highest foot lift (m above the sole's standing height) and whether it fell."""
+    highest foot lift (m above the sole's standing height), largest tilt of a sole in contact (degrees) and smallest ankle-pitch
+    margin to the soft joint limit (rad, negative beyond it) after the ramp, and whether it fell."""
     env = LmoEnv(evaluation_config(cfg, 8, hold_s + 1.0), seed=2000, threads=threads)
     env.schema.check_compatible(policy.schema, policy.obs_groups, what="policy")
     spec = env.command_spec
@@ -45,7 +50,7 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
     steps, settle = int(round(hold_s / env.dt)), int(round(RAMP_S / env.dt))
     vel, fell = [], np.zeros(len(u), bool)
     sole0 = env.state.foot_pos[:, :, 2].copy()
-    lift = np.zeros(len(u))
+    lift, tilt, margin = np.zeros(len(u)), np.zeros(len(u)), np.full(len(u), np.inf)
     for k in range(steps):
         obs, _, dones, extras = env.step(policy.act(obs))
         fell |= dones & ~extras["time_outs"]
@@ -55,6 +60,10 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
         lift = np.where(fell, lift, np.maximum(lift, (s.foot_pos[:, :, 2] - sole0).max(axis=1)))
         if k >= settle:
             vel.append(np.concatenate([s.base_lin_vel[:, :2], s.base_ang_vel[:, 2:3]], axis=1))
+            up = np.clip(s.foot_up[:, :, 2], -1.0, 1.0)
+            tilt = np.where(fell, tilt, np.maximum(tilt, np.where(s.foot_contact, np.degrees(np.arccos(up)), 0.0).max(axis=1)))
+            q, (lo, hi) = s.joint_pos[:, ANKLE_PITCH], s.joint_soft_limits[ANKLE_PITCH].T
+            margin = np.where(fell, margin, np.minimum(margin, np.minimum(q - lo, hi - q).min(axis=1)))
     mean = np.mean(vel, axis=0)
     target = u[:, :3] * spec.cruise
     return {
@@ -63,18 +72,19 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
             "target_vy": target[i, 1], "vy": mean[i, 1],
             "target_wz": target[i, 2], "wz": mean[i, 2],
             "target_h": u[i, 3], "h": float(env.state.base_pos[i, 2]), "heading_error": float(env.state.heading_error[i]),
-            "foot_lift": float(lift[i]), "fell": float(fell[i]),
+            "foot_lift": float(lift[i]), "sole_tilt_deg": float(tilt[i]), "ankle_margin": float(margin[i]), "fell": float(fell[i]),
         }
         for i, name in enumerate(PROBES)
     }
 
 
 def format_probe(result: dict[str, dict[str, float]]) -> str:
-    lines = ["| command | vx (target) | vy (target) | yaw rate (target) | height (target) | heading error | foot lift | fell |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| command | vx (target) | vy (target) | yaw rate (target) | height (target) | heading error | foot lift | stance sole tilt (°) | ankle margin | fell |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in result.items():
         lines.append(
             f"| {name} | {r['vx']:+.3f} ({r['target_vx']:+.2f}) | {r['vy']:+.3f} ({r['target_vy']:+.2f}) | "
-            f"{r['wz']:+.3f} ({r['target_wz']:+.2f}) | {r['h']:.3f} ({r['target_h']:.2f}) | {r['heading_error']:+.3f} | {r['foot_lift']:.3f} | {'yes' if r['fell'] else 'no'} |"
+            f"{r['wz']:+.3f} ({r['target_wz']:+.2f}) | {r['h']:.3f} ({r['target_h']:.2f}) | {r['heading_error']:+.3f} | {r['foot_lift']:.3f} | {r['sole_tilt_deg']:.1f} | {r['ankle_margin']:+.3f} | {'yes' if r['fell'] else 'no'} |"
         )
     return "\n".join(lines)
 

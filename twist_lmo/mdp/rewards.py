@@ -147,9 +147,10 @@ def stand_still(s: State) -> np.ndarray:
 
 @term
 def feet_flat_l2(s: State) -> np.ndarray:
-    """Soles parallel to the ground (WholeBodyVLA's "feet flat"): a squatting policy otherwise ran one ankle into
-    its dorsiflexion limit and stood on that foot's toes, 6-10 degrees tilted, and stepped (t15 at iteration 520)."""
-    return np.sum(s.foot_up[:, :, :2] ** 2, axis=(1, 2))
+    """Soles in contact parallel to the ground (WholeBodyVLA's "feet flat"): a squatting policy otherwise ran one
+    ankle into its dorsiflexion limit and stood on that foot's toes, 6-10 degrees tilted, and stepped (t15 at
+    iteration 520). Swing feet are free (lateral steps tilt them up to 15 degrees)."""
+    return np.sum(np.sum(s.foot_up[:, :, :2] ** 2, axis=2) * s.foot_contact, axis=1)
 
 
 @term
