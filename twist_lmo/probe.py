@@ -35,6 +35,12 @@ PROBES = {
 }
 
 
+def ankle_margin(s) -> np.ndarray:
+    """(N,) smallest distance of an ankle pitch to its soft limit, rad (negative beyond it)."""
+    q, (lo, hi) = s.joint_pos[:, ANKLE_PITCH], s.joint_soft_limits[ANKLE_PITCH].T
+    return np.minimum(q - lo, hi - q).min(axis=1)
+
+
 def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None) -> dict[str, dict[str, float]]:
     """Per command: the reference it asks for and the measured mean vx, vy (body frame), yaw rate, final height,
     highest foot lift (m above the sole's standing height), largest tilt of a sole in contact (degrees) and smallest ankle-pitch
@@ -50,7 +56,7 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
     steps, settle = int(round(hold_s / env.dt)), int(round(RAMP_S / env.dt))
     vel, fell = [], np.zeros(len(u), bool)
     sole0 = env.state.foot_pos[:, :, 2].copy()
-    lift, tilt, margin = np.zeros(len(u)), np.zeros(len(u)), np.full(len(u), np.inf)
+    lift, tilt, margin = np.zeros(len(u)), np.zeros(len(u)), ankle_margin(env.state)
     for k in range(steps):
         obs, _, dones, extras = env.step(policy.act(obs))
         fell |= dones & ~extras["time_outs"]
@@ -62,8 +68,7 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
             vel.append(np.concatenate([s.base_lin_vel[:, :2], s.base_ang_vel[:, 2:3]], axis=1))
             up = np.clip(s.foot_up[:, :, 2], -1.0, 1.0)
             tilt = np.where(fell, tilt, np.maximum(tilt, np.where(s.foot_contact, np.degrees(np.arccos(up)), 0.0).max(axis=1)))
-            q, (lo, hi) = s.joint_pos[:, ANKLE_PITCH], s.joint_soft_limits[ANKLE_PITCH].T
-            margin = np.where(fell, margin, np.minimum(margin, np.minimum(q - lo, hi - q).min(axis=1)))
+            margin = np.where(fell, margin, np.minimum(margin, ankle_margin(s)))
     mean = np.mean(vel, axis=0)
     target = u[:, :3] * spec.cruise
     return {
