@@ -43,8 +43,9 @@ def ankle_margin(s) -> np.ndarray:
 
 def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None) -> dict[str, dict[str, float]]:
     """Per command: the reference it asks for and the measured mean vx, vy (body frame), yaw rate, final height,
-    highest foot lift (m above the sole's standing height), largest tilt of a sole in contact (degrees) and smallest ankle-pitch
-    margin to the soft joint limit (rad, negative beyond it) after the ramp, and whether it fell."""
+    highest foot lift (m above the sole's standing height), largest tilt of a sole in contact (degrees) and
+    smallest ankle-pitch margin to the soft joint limit (rad, negative beyond it) after the ramp, and whether it
+    fell."""
     env = LmoEnv(evaluation_config(cfg, 8, hold_s + 1.0), seed=2000, threads=threads)
     env.schema.check_compatible(policy.schema, policy.obs_groups, what="policy")
     spec = env.command_spec
