@@ -69,6 +69,19 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
     assert set(held) == {"stand", "forward", "backward", "left", "right", "turn_left", "turn_right", "squat"}
     assert all(np.isfinite(list(v.values())).all() for v in held.values())
     assert probe.main(["tiny_a", "--hold", "1.0"]) == 2  # shorter than the reference ramp: refused
+    # an ablation: the policy blind to a term writes its own report; an unknown term is named
+    assert evaluation.main(["tiny_a", "--suite", str(suite), "--seeds", "1", "--threads", "1", "--blind", "heading_error"]) in (0, 1)
+    assert (d / "eval" / "3" / "tiny" / "blind-heading_error" / "report.json").is_file()
+    from twist_lmo.mdp import observations as O
+
+    from types import SimpleNamespace
+
+    state = SimpleNamespace(heading_error=np.array([0.3, -0.2]))
+    with evaluation.blinded(["heading_error"]):
+        assert O.TERMS["heading_error"][0](state).shape == O.heading_error(state).shape
+        assert not O.TERMS["heading_error"][0](state).any()
+    assert O.TERMS["heading_error"][0] is O.heading_error  # the term reads the state again afterwards
+    assert evaluation.main(["tiny_a", "--suite", str(suite), "--blind", "nonsense"]) == 2
 
 
 def test_sigkill_mid_run_loses_at_most_one_save_interval():

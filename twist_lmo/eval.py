@@ -10,6 +10,7 @@ prints the pass/fail table, exits 1 when any scenario fails (2 on bad input).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import csv
 import json
@@ -22,6 +23,7 @@ import numpy as np
 from twist_lmo.config import PROJECT_ROOT, ConfigError
 from twist_lmo.curriculum import MAX_LEVEL, fixed_curriculum
 from twist_lmo.env import LmoEnv, command_spec
+from twist_lmo.mdp import observations as obs_terms
 from twist_lmo.policy import TrainedActor, load_actor
 from twist_lmo.runs import RunError, write_text
 from twist_lmo.scenario import RobotSample, ScenarioPlayer
@@ -180,6 +182,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--suite", action="append", default=None, help=f"suite YAML (repeatable; default {', '.join(DEFAULT_SUITES)})")
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--blind", action="append", default=[], metavar="TERM",
+                   help="observation term the policy reads as zeros (repeatable): how much do its results rest on it?")
     args = p.parse_args(argv)
     try:
         if args.seeds < 1:
@@ -188,17 +192,36 @@ def main(argv: list[str] | None = None) -> int:
         cfg = policy.cfg
         spec = command_spec(cfg)
         suites = [load_suite(s, spec) for s in (args.suite or DEFAULT_SUITES)]
-        report = run_suites(policy, cfg, suites, args.seeds, args.threads)
+        with blinded(args.blind):
+            report = run_suites(policy, cfg, suites, args.seeds, args.threads)
     except (ConfigError, RunError, SuiteError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     out = out_root / "eval" / str(policy.iteration)
     if [s.path.resolve() for s in suites] != [(PROJECT_ROOT / x).resolve() for x in DEFAULT_SUITES]:
         out = out / "+".join(s.name for s in suites)  # other suites never overwrite the default report
+    if args.blind:
+        out = out / ("blind-" + "+".join(args.blind))
+        label += f", blind to {', '.join(args.blind)}"
     write_report(report, out, f"# {label}")
     print(format_report(report))
     print(f"report: {out / 'report.md'}")
     return 0 if report["passed"] else 1
+
+
+@contextlib.contextmanager
+def blinded(terms: list[str]):
+    """While open, the named observation terms read as zeros for every env (an ablation of what a policy uses)."""
+    unknown = [n for n in terms if n not in obs_terms.TERMS]
+    if unknown:
+        raise ConfigError(f"--blind: unknown observation terms {unknown}; known: {sorted(obs_terms.TERMS)}")
+    saved = {n: obs_terms.TERMS[n] for n in terms}
+    try:
+        for n, (fn, size) in saved.items():
+            obs_terms.TERMS[n] = (lambda s, fn=fn: np.zeros_like(fn(s)), size)
+        yield
+    finally:
+        obs_terms.TERMS.update(saved)
 
 
 def load_target(target: str, checkpoint: int | None):
