@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ import torch
 
 from twist_lmo import eval as evaluation
 from twist_lmo import probe, train
+from twist_lmo.mdp import observations as O
 from twist_lmo.runs import LOGS_DIR, RunError, checkpoints, load_checkpoint, run_dir
 
 TINY = ["env.num_envs=8", "env.threads=1", "train.eval_interval=0", "train.runner.num_steps_per_env=8",
@@ -72,10 +74,6 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
     # an ablation: the policy blind to a term writes its own report; an unknown term is named
     assert evaluation.main(["tiny_a", "--suite", str(suite), "--seeds", "1", "--threads", "1", "--blind", "heading_error"]) in (0, 1)
     assert (d / "eval" / "3" / "tiny" / "blind-heading_error" / "report.json").is_file()
-    from twist_lmo.mdp import observations as O
-
-    from types import SimpleNamespace
-
     state = SimpleNamespace(heading_error=np.array([0.3, -0.2]))
     with evaluation.blinded(["heading_error"]):
         assert O.TERMS["heading_error"][0](state).shape == O.heading_error(state).shape
