@@ -76,6 +76,18 @@ def test_penalties_grow_with_the_fault(base_state):
     assert np.all(R.feet_flat_l2(crafted(s, foot_up=tipped, foot_contact=np.array([[False, True]] * 4))) < 1e-3)  # swing: free
 
 
+def test_com_over_feet_measures_the_horizontal_offset_while_standing(base_state):
+    s, _ = base_state
+    standing = crafted(s, moving=np.zeros(4, bool))
+    midpoint = s.foot_pos[:, :, :2].mean(axis=1)
+    behind = s.com.copy()
+    behind[:, :2] = midpoint + [-0.08, 0.0]  # t16's rise: CoM 8 cm behind the feet
+    assert np.allclose(R.com_over_feet_l2(crafted(standing, com=behind)), 0.0064)
+    over = s.com.copy()
+    over[:, :2] = midpoint
+    assert np.allclose(R.com_over_feet_l2(crafted(standing, com=over)), 0.0)
+    assert np.all(R.com_over_feet_l2(crafted(s, com=behind, moving=np.ones(4, bool))) == 0)  # walking: free
+
 def test_gait_terms_are_gated_by_moving(base_state):
     s, _ = base_state
     lifted = s.foot_pos.copy()

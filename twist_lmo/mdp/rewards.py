@@ -154,6 +154,14 @@ def feet_flat_l2(s: State) -> np.ndarray:
 
 
 @term
+def com_over_feet_l2(s: State) -> np.ndarray:
+    """While told to stand (squats included): the whole-body CoM over the feet's midpoint, squared horizontal
+    distance in m. t16 squatted flat-footed and then tipped backward rising, its CoM 0.07-0.10 m behind the feet."""
+    offset = s.com[:, :2] - s.foot_pos[:, :, :2].mean(axis=1)
+    return np.sum(offset**2, axis=1) * ~s.moving
+
+
+@term
 def feet_lateral_distance(s: State, min_distance: float = 0.16) -> np.ndarray:
     """Penalise feet closer than ``min_distance`` sideways, in the heading frame."""
     d = s.foot_pos[:, 0, :2] - s.foot_pos[:, 1, :2]
