@@ -25,6 +25,7 @@ RNN = ["train.runner.actor.class_name=RNNModel", "train.runner.actor.rnn_hidden_
 KINDS = {
     "teacher_mlp": [],  # actor on [policy, privileged]
     "student_history": [*STUDENT, "env.short_history_length=5"],
+    "student_odometry": [*STUDENT, "env.short_history_length=2", "env.observations.policy.odometry_position_error={noise: 0.01}"],
     "student_gru": [*STUDENT, *RNN, "train.runner.actor.rnn_type=gru"],
     "student_estimator": [*STUDENT, "train.runner.actor.class_name=twist_lmo.estimator:VelocityEstimatorMLP", "train.runner.actor.estimate_dim=3"],
     "teacher_lstm": [*RNN, "train.runner.actor.rnn_type=lstm", "train.runner.actor.rnn_num_layers=2"],
@@ -81,10 +82,11 @@ def test_parity_for_each_policy_kind(exports, kind):
         assert report["compared"][name]["targets_max_abs"] <= 1e-5, (name, report["compared"][name])
     meta = deploy.read_metadata(d)
     layout = [e["name"] for e in meta["state"]["layout"]]
-    hist = 5 if kind == "student_history" else 0
+    hist = {"student_history": 5, "student_odometry": 2}.get(kind, 0)
     assert meta["observation"]["history_length"] == hist
-    assert layout == {"teacher_mlp": ["started"], "student_history": ["started", "history"], "student_gru": ["started", "rnn_h"], "student_estimator": ["started"],
-                      "teacher_lstm": ["started", "rnn_h", "rnn_c"]}[kind]
+    assert layout == {"teacher_mlp": ["started"], "student_history": ["started", "history"], "student_odometry": ["started", "history"],
+                      "student_gru": ["started", "rnn_h"], "student_estimator": ["started"], "teacher_lstm": ["started", "rnn_h", "rnn_c"]}[kind]
+    assert ("odometry_position_error" in [t["name"] for t in meta["observation"]["terms"]]) == (kind == "student_odometry")
     assert ("privileged" in meta["observation"]["groups"]) == kind.startswith("teacher")
     assert meta["model"]["rnn_type"] == {"student_gru": "gru", "teacher_lstm": "lstm"}.get(kind)
     assert meta["robot"]["action_joint_names"][0] == "left_hip_pitch_joint" and len(meta["robot"]["action_joint_names"]) == 12
@@ -256,7 +258,7 @@ def _quiet_env(cfg, n):
     return LmoEnv(c, seed=3, threads=1)
 
 
-@pytest.mark.parametrize("kind", ["student_history", "teacher_lstm"])
+@pytest.mark.parametrize("kind", ["student_history", "student_odometry", "teacher_lstm"])
 def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
     d = exports[kind][0]
     ctl = LmoController.load(d, batch=2)
@@ -272,7 +274,8 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
     for k in range(150):
         s = env.state
         priv = np.concatenate([obs_terms.TERMS[t.name][0](s) for t in priv_terms], axis=1) if ctl.policy.needs_privileged else None
-        targets = ctl.step(s.command, s.base_ang_vel, s.projected_gravity, s.joint_pos, s.joint_vel, priv, yaw=s.yaw)
+        foot_rel = s.foot_pos - s.base_pos[:, None]  # = leg kinematics turned by the IMU orientation
+        targets = ctl.step(s.command, s.base_ang_vel, s.projected_gravity, s.joint_pos, s.joint_vel, priv, yaw=s.yaw, foot_rel=foot_rel)
         assert np.abs(ctl.frame - env.raw_frame(s)).max() < 1e-12
         assert targets.shape == (2, 12)
         _, _, dones, _ = env.step(ctl.last_action)
@@ -290,9 +293,15 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
     one = LmoController.load(d)
     s = env.state
     meas = (s.base_ang_vel[0], s.projected_gravity[0], s.joint_pos[0], s.joint_vel[0], None if priv is None else priv[0])
-    assert one.step(s.command[0], *meas, yaw=s.yaw[0]).shape == (12,)
+    feet = s.foot_pos[0] - s.base_pos[0]
+    assert one.step(s.command[0], *meas, yaw=s.yaw[0], foot_rel=feet).shape == (12,)
     with pytest.raises(ValueError, match="command flags must be -1, 0 or 1"):
-        one.step([0.5, 0, 0, 0.78], *meas, yaw=s.yaw[0])
+        one.step([0.5, 0, 0, 0.78], *meas, yaw=s.yaw[0], foot_rel=feet)
+    if one.needs_odometry:
+        with pytest.raises(DeployError, match="pass foot_rel="):
+            one.step(s.command[0], *meas, yaw=s.yaw[0])
+        with pytest.raises(DeployError, match=r"foot_rel must have shape \(2, 3\)"):
+            one.step(s.command[0], *meas, yaw=s.yaw[0], foot_rel=feet[:, :2])
     with pytest.raises(DeployError, match="pass yaw="):
         one.step(s.command[0], *meas)
 

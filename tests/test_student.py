@@ -222,9 +222,18 @@ def _env(h: int, cfg: dict | None = None) -> LmoEnv:
     return LmoEnv(c)
 
 
-@pytest.mark.parametrize("hs,ht", [(5, 0), (0, 3)])
-def test_teacher_view_equals_the_teachers_own_observation(hs, ht):
-    student, teacher = _env(hs), _env(ht)
+@pytest.mark.parametrize("hs,ht,extra", [(5, 0, False), (0, 3, False), (2, 0, True)])
+def test_teacher_view_equals_the_teachers_own_observation(hs, ht, extra):
+    """``extra``: the student also observes a deployable term the teacher does not (between two of the teacher's)."""
+    base = load_config("teacher")
+    if extra:
+        pol = base["env"]["observations"]["policy"]
+        items = list(pol.items())
+        base["env"]["observations"]["policy"] = dict(items[:3] + [("odometry_position_error", {})] + items[3:])
+        base["env"]["observation_noise"] = False  # the two envs draw noise for different frame sizes
+    teacher_cfg = load_config("teacher", ["env.observation_noise=false"] if extra else [])
+    student, teacher = _env(hs, base), _env(ht, teacher_cfg)
+    assert (student.schema["policy"].frame_size > teacher.schema["policy"].frame_size) == extra
     view = TeacherPolicyView(student.schema["policy"], teacher.schema["policy"], 4)
     obs_s, obs_t = student.reset(), teacher.reset()
     got = view(torch.tensor(obs_s["policy"]), torch.ones(4, dtype=torch.bool))
@@ -318,7 +327,7 @@ def test_missing_teacher_or_checkpoint_is_a_clear_error(logs, capsys):
     "overrides,message",
     [
         (["env.action_scale=0.5"], "action set: env.action_scale is 0.5 here, 0.25 in the teacher"),
-        (["env.observations.policy.joint_vel.scale=0.1"], "policy-group terms: term 7 ('joint_vel'): scale 0.1 here vs 0.05 in the teacher"),
+        (["env.observations.policy.joint_vel.scale=0.1"], "policy-group terms: 'joint_vel' has size/scale/clip (23, 0.1, 100.0) here vs (23, 0.05, 100.0) in the teacher"),
         (["env.decimation=2"], "control rate: env.decimation is 2 here, 4 in the teacher"),
         (["train.runner.obs_groups.actor=[policy, privileged]"], "may observe only ['policy']"),
     ],
@@ -327,6 +336,17 @@ def test_mismatched_setup_is_refused_before_anything_is_written(logs, capsys, ov
     assert run_student("s_bad", *overrides) == 2
     assert message in capsys.readouterr().err
     assert not (logs / "s_bad").exists()
+
+
+def test_teacher_frame_columns_pick_the_teachers_terms_and_name_what_is_missing():
+    from twist_lmo.schema import ObsGroup, ObsTerm
+    from twist_lmo.student import TeacherMismatch, teacher_frame_columns
+
+    teacher = ObsGroup("policy", (ObsTerm("command", 4), ObsTerm("joint_vel", 3, scale=0.05)))
+    student = ObsGroup("policy", (ObsTerm("command", 4), ObsTerm("odometry_position_error", 2), ObsTerm("joint_vel", 3, scale=0.05)))
+    assert teacher_frame_columns(student, teacher) == [0, 1, 2, 3, 6, 7, 8]
+    with pytest.raises(TeacherMismatch, match="'joint_vel' is missing here"):
+        teacher_frame_columns(ObsGroup("policy", student.terms[:2]), teacher)
 
 
 def test_teacher_with_another_joint_order_is_refused(logs, capsys):

@@ -32,7 +32,8 @@ from typing import Sequence
 
 import numpy as np
 
-from twist_lmo.commands import CommandSpec, advance_heading_goal, shape_reference
+from twist_lmo import odometry
+from twist_lmo.commands import CommandSpec, advance_heading_goal, advance_position_goal, rotate_planar, shape_reference
 from twist_lmo.gait import GaitPrior, is_moving
 
 FORMAT_VERSION = 3  # 2: control.gait_prior; 3: commands.goal_leash, the squat posture in control.gait_prior
@@ -64,7 +65,8 @@ FILE_KEYS = ("sha256", "bytes")
 LAYOUT_KEYS = ("name", "offset", "shape", "meaning")
 
 # The policy-frame terms LmoController can build from one tick of measurements.
-CONTROLLER_TERMS = ("command", "reference", "heading_error", "gait_clock", "base_ang_vel", "projected_gravity", "joint_pos_rel", "joint_vel", "last_action")
+CONTROLLER_TERMS = ("command", "reference", "heading_error", "gait_clock", "base_ang_vel", "projected_gravity", "joint_pos_rel", "joint_vel",
+                    "last_action", "odometry_position_error")
 
 
 class DeployError(ValueError):
@@ -388,14 +390,19 @@ class LmoController:
     - ``joint_pos``, ``joint_vel`` (J,): all joints, in ``robot_joint_names`` order if given, else the policy's order
       (``meta['robot']['joint_names']``);
     - ``privileged`` (P,): teachers only;
-    - ``yaw``: the pelvis heading (rad, from the IMU orientation), needed by policies that observe ``heading_error``.
+    - ``yaw``: the pelvis heading (rad, from the IMU orientation), needed by policies that observe ``heading_error``
+      or ``odometry_position_error``;
+    - ``foot_rel`` (2, 3): each sole's position minus the pelvis position, world-aligned axes, m (the legs' forward
+      kinematics turned by the IMU orientation; left, right), needed by policies that observe ``odometry_position_error``.
 
     Returns the leg joint position targets (``action_joint_names`` order; ``action_index`` maps them into the
     robot's joint list). The reference shaping (commands.shape_reference), the gait clock, the gait prior's envelope
     (gait.py), the heading goal and the last action are kept here, as in training: on the first tick after ``reset``
-    the reference is at rest at the stand height, the gait phase and envelope are 0 and the heading goal is the
-    measured yaw; each later tick advances the phase by dt / gait period, the heading goal by the reference yaw rate
-    (commands.advance_heading_goal) and shapes the reference toward u. Targets are control.target: the graph's
+    the reference is at rest at the stand height, the gait phase and envelope are 0, the heading goal is the
+    measured yaw and the leg odometry and its position goal start at the origin; each later tick advances the phase
+    by dt / gait period, the heading goal by the reference yaw rate (commands.advance_heading_goal), the odometry by
+    the stance foot (odometry.advance) and its goal by the reference velocity (commands.advance_position_goal), and
+    shapes the reference toward u. Targets are control.target: the graph's
     action plus the gait prior. Inputs may also be batched: (B, ...) with ``batch=B``.
     """
 
@@ -421,7 +428,7 @@ class LmoController:
         self.action_index = joint_index(self.action_joint_names, names, "policy's action")
         self.num_robot_joints = len(names)
         sizes = {
-            "command": 4, "reference": 4, "heading_error": 1, "gait_clock": 2, "base_ang_vel": 3, "projected_gravity": 3,
+            "command": 4, "reference": 4, "heading_error": 1, "odometry_position_error": 2, "gait_clock": 2, "base_ang_vel": 3, "projected_gravity": 3,
             "joint_pos_rel": len(self.joint_names), "joint_vel": len(self.joint_names), "last_action": len(self.action_joint_names),
         }
         self.terms = [(t["name"], int(t["size"])) for t in obs["terms"]]
@@ -433,11 +440,15 @@ class LmoController:
                 )
             if sizes[name] != size:
                 raise DeployError(f"policy.json: term '{name}' has size {size}, LmoController builds {sizes[name]}")
-        self.needs_yaw = "heading_error" in dict(self.terms)
+        self.needs_odometry = "odometry_position_error" in dict(self.terms)
+        self.needs_yaw = "heading_error" in dict(self.terms) or self.needs_odometry
         self.batch = int(batch)
         self.state = step.initial_state(self.batch)
         self.reference = np.zeros((self.batch, 4))
         self.heading_goal = np.zeros(self.batch)
+        self.odometry_xy = np.zeros((self.batch, 2))
+        self.odometry_goal = np.zeros((self.batch, 2))
+        self.prev_foot_rel = np.zeros((self.batch, 2, 3))
         self.phase = np.zeros(self.batch)
         self.envelope = np.zeros(self.batch)
         self.last_action = np.zeros((self.batch, len(self.action_joint_names)))
@@ -471,6 +482,21 @@ class LmoController:
         self.first[m] = True
         self.state[m] = 0.0
 
+    def _advance_odometry(self, foot_rel, yaw: np.ndarray) -> np.ndarray:
+        """One tick of the leg odometry and its position goal; returns goal minus odometry in the heading frame."""
+        if foot_rel is None:
+            raise DeployError("this policy observes 'odometry_position_error': pass foot_rel= (each sole minus the pelvis, world axes, m)")
+        rel = np.asarray(foot_rel, float)
+        rel = rel.reshape(1, 2, 3) if rel.shape == (2, 3) else rel
+        if rel.shape != (self.batch, 2, 3):
+            raise DeployError(f"foot_rel must have shape (2, 3) or ({self.batch}, 2, 3), got {np.shape(foot_rel)}")
+        first = self.first
+        self.odometry_xy = np.where(first[:, None], 0.0, odometry.advance(self.odometry_xy, self.prev_foot_rel, rel))
+        self.prev_foot_rel = rel.copy()
+        goal, error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, self.reference[:, :2], self.spec)
+        self.odometry_goal = np.where(first[:, None], self.odometry_xy, goal)
+        return rotate_planar(np.where(first[:, None], 0.0, error), -yaw)
+
     def _rows(self, x, size: int, what: str) -> np.ndarray:
         x = np.asarray(x, float)
         x2 = x.reshape(1, -1) if x.ndim == 1 else x
@@ -478,7 +504,7 @@ class LmoController:
             raise DeployError(f"{what} must have shape ({size},) or ({self.batch}, {size}), got {x.shape}")
         return x2
 
-    def step(self, u, gyro, projected_gravity, joint_pos, joint_vel, privileged=None, yaw=None) -> np.ndarray:
+    def step(self, u, gyro, projected_gravity, joint_pos, joint_vel, privileged=None, yaw=None, foot_rel=None) -> np.ndarray:
         single = np.ndim(u) == 1
         u = self._rows(u, 4, "u")
         self.spec.validate(u)
@@ -488,13 +514,15 @@ class LmoController:
         qd = self._rows(joint_vel, self.num_robot_joints, "joint_vel")[:, self.obs_index]
         if self.needs_yaw:
             if yaw is None:
-                raise DeployError("this policy observes 'heading_error': pass yaw= (the pelvis heading from the IMU, rad)")
+                raise DeployError("this policy observes the heading (heading_error or odometry_position_error): pass yaw= (the pelvis heading from the IMU, rad)")
             yaw = np.asarray(yaw, float).reshape(-1)
             if yaw.shape != (self.batch,):
                 raise DeployError(f"yaw must be a number or have shape ({self.batch},), got {np.shape(yaw)}")
             self.heading_goal[self.first] = yaw[self.first]
             _, heading_error = advance_heading_goal(self.heading_goal, yaw, np.where(self.first, 0.0, self.reference[:, 2]), self.spec)
             self.heading_goal = yaw + heading_error  # (the goal integrates the reference of the previous tick, as in training)
+        if self.needs_odometry:
+            odometry_error = self._advance_odometry(foot_rel, yaw)
         # robots past their first tick advance the clock and shape the reference (np.where: cheaper than masks here)
         self.phase = np.where(self.first, self.phase, np.mod(self.phase + self.dt / self.gait_period, 1.0))
         self.reference = np.where(self.first[:, None], self.reference, shape_reference(self.reference, u, self.spec))
@@ -510,6 +538,7 @@ class LmoController:
             "joint_pos_rel": q - self.default_joint_pos,
             "joint_vel": qd,
             "last_action": self.last_action,
+            "odometry_position_error": odometry_error if self.needs_odometry else None,
         }
         self.frame = np.concatenate([parts[name] for name, _ in self.terms], axis=1)
         priv = None if privileged is None else self._rows(privileged, self.policy.privileged_size, "privileged")

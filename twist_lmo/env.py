@@ -19,6 +19,7 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
+from twist_lmo import odometry
 from twist_lmo.commands import CommandSampler, CommandSpec, advance_heading_goal, advance_position_goal, rotate_planar, shape_reference, wrap_angle, yaw_of
 from twist_lmo.config import ConfigError, require_positive
 from twist_lmo.curriculum import MAX_LEVEL, Curriculum, upright_assist_torque
@@ -207,6 +208,9 @@ class LmoEnv:
         self.reference = np.zeros((n, 4))
         self.heading_goal = np.zeros(n)
         self.position_goal = np.zeros((n, 2))
+        self.odometry_xy = np.zeros((n, 2))  # leg odometry (odometry.py) and the position goal held against it
+        self.odometry_goal = np.zeros((n, 2))
+        self.prev_foot_rel = np.zeros((n, 2, 3))
         self.gait_phase = np.zeros(n)
         self.gait_envelope = np.zeros(n)
         self.episode_length_buf = np.zeros(n, np.int64)
@@ -301,6 +305,9 @@ class LmoEnv:
         self.prev_contact[ids] = True
         self.swing_peak[ids] = 0.0
         self.prev_foot_pos[ids] = self._site_xpos[ids][:, r.foot_site_ids]
+        self.prev_foot_rel[ids] = self.prev_foot_pos[ids] - self._qpos[ids][:, None, 0:3]
+        self.odometry_xy[ids] = self._qpos[ids][:, 0:2]
+        self.odometry_goal[ids] = self.odometry_xy[ids]
         self.prev_joint_vel[ids] = 0.0
         self.push_timer[ids] = rng.uniform(*self._push["interval_s"], n)
         self.push_left[ids] = 0.0
@@ -470,8 +477,13 @@ class LmoEnv:
             spec = self.command_spec
             self.heading_goal, heading_error = advance_heading_goal(self.heading_goal, yaw, self.reference[:, 2], spec)
             self.position_goal, position_error = advance_position_goal(self.position_goal, xy, self.heading_goal, self.reference[:, :2], spec)
+            foot_rel = foot_pos - qpos[:, None, 0:3]
+            self.odometry_xy = odometry.advance(self.odometry_xy, self.prev_foot_rel, foot_rel)
+            self.prev_foot_rel = foot_rel
+            self.odometry_goal, odometry_error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, self.reference[:, :2], spec)
         else:
             heading_error, position_error = wrap_angle(self.heading_goal - yaw), self.position_goal - xy
+            odometry_error = self.odometry_goal - self.odometry_xy
         ctx = self.events.context
         moving = is_moving(self.commands.u, self.reference)
         return State(
@@ -502,6 +514,7 @@ class LmoEnv:
             reference=self.reference.copy(),
             heading_error=heading_error,
             position_error=rotate_planar(position_error, -yaw),  # heading frame
+            odometry_position_error=rotate_planar(odometry_error, -yaw),
             moving=moving,
             gait_phase=self.gait_phase.copy(),
             action=self.actions,

@@ -256,6 +256,23 @@ def _terms(g: ObsGroup) -> list[tuple]:
     return [(t.name, t.size, t.scale, t.clip) for t in g.terms]
 
 
+def teacher_frame_columns(student: ObsGroup, teacher: ObsGroup) -> list[int]:
+    """Columns of the student's policy frame that make up the teacher's, in the teacher's order. The student may
+    observe deployable terms the teacher did not (``odometry_position_error`` for a teacher that stopped on the
+    privileged ``position_error``); every teacher term must be there with the same size, scale and clip."""
+    mine, slices = {t.name: t for t in student.terms}, student.slices()
+    problems = []
+    for t in teacher.terms:
+        m = mine.get(t.name)
+        if m is None:
+            problems.append(f"'{t.name}' is missing here")
+        elif (m.size, m.scale, m.clip) != (t.size, t.scale, t.clip):
+            problems.append(f"'{t.name}' has size/scale/clip {(m.size, m.scale, m.clip)} here vs {(t.size, t.scale, t.clip)} in the teacher")
+    if problems:
+        raise TeacherMismatch("policy-group terms: " + "; ".join(problems))
+    return [c for t in teacher.terms for c in range(slices[t.name].start, slices[t.name].stop)]
+
+
 def _term_diff(mine: ObsGroup, theirs: ObsGroup) -> str | None:
     a, b = _terms(mine), _terms(theirs)
     for i, (x, y) in enumerate(zip(a, b)):
@@ -299,9 +316,10 @@ def check_teacher_compatible(cfg: dict, schema: ObsSchema, teacher: Teacher) -> 
         if se[key] != te[key]:
             what = "control rate" if key == "decimation" else "action set"
             problems.append(f"{what}: env.{key} is {se[key]} here, {te[key]} in the teacher")
-    diff = _term_diff(schema["policy"], tschema["policy"])
-    if diff:
-        problems.append(f"policy-group terms: {diff}")
+    try:
+        teacher_frame_columns(schema["policy"], tschema["policy"])
+    except TeacherMismatch as e:
+        problems.append(str(e))
     if "privileged" in teacher.actor_groups:
         diff = _term_diff(schema["privileged"], tschema["privileged"])
         if diff:
@@ -317,23 +335,23 @@ def check_teacher_compatible(cfg: dict, schema: ObsSchema, teacher: Teacher) -> 
 class TeacherPolicyView:
     """The teacher's policy-group observation computed from the student's.
 
-    Both are stacks of the same scaled frame (terms, scales and clips are checked equal), oldest first. A teacher
-    history no longer than the student's is the newest ``teacher_history + 1`` frames of the student's stack; a
-    longer one is kept here from the newest frame of each step, refilled with copies of the current frame at an
-    episode start, exactly as the env fills its own history.
+    Both are stacks of scaled frames, oldest first; each teacher frame is the teacher's columns of the student's
+    (``teacher_frame_columns``). A teacher history no longer than the student's is the newest ``teacher_history + 1``
+    frames of the student's stack; a longer one is kept here from the newest frame of each step, refilled with
+    copies of the current frame at an episode start, exactly as the env fills its own history.
     """
 
     def __init__(self, student: ObsGroup, teacher: ObsGroup, num_envs: int, device: str = "cpu"):
-        if student.frame_size != teacher.frame_size:
-            raise TeacherMismatch(f"policy frame has {student.frame_size} values here, {teacher.frame_size} in the teacher")
-        self.frame = student.frame_size
+        self.columns = torch.as_tensor(teacher_frame_columns(student, teacher), dtype=torch.long, device=device)
+        self.frame, self.teacher_frame = student.frame_size, teacher.frame_size
         self.hs, self.ht = student.history_length, teacher.history_length
-        self.buffer = None if self.ht <= self.hs else torch.zeros(num_envs, self.ht + 1, self.frame, device=device)
+        self.buffer = None if self.ht <= self.hs else torch.zeros(num_envs, self.ht + 1, self.teacher_frame, device=device)
 
     def __call__(self, policy_obs: torch.Tensor, reset: torch.Tensor) -> torch.Tensor:
+        frames = policy_obs.view(len(policy_obs), self.hs + 1, self.frame)[:, :, self.columns]
         if self.buffer is None:
-            return policy_obs[:, (self.hs - self.ht) * self.frame :].clone()
-        newest = policy_obs[:, -self.frame :]
+            return frames[:, self.hs - self.ht :].reshape(len(frames), -1).clone()
+        newest = frames[:, -1]
         buf = torch.cat([self.buffer[:, 1:], newest.unsqueeze(1)], dim=1)
         reset = reset.view(-1).bool()
         buf[reset] = newest[reset].unsqueeze(1).expand(-1, self.ht + 1, -1)

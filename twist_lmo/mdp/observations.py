@@ -75,6 +75,13 @@ def last_action(s: State) -> np.ndarray:
     return s.action
 
 
+@term(2)
+def odometry_position_error(s: State) -> np.ndarray:
+    """The integrated reference position minus the leg-odometry position (stance-foot kinematics and the IMU,
+    twist_lmo/odometry.py), heading frame: the deployable twin of the privileged ``position_error``."""
+    return s.odometry_position_error
+
+
 # --- privileged (teacher / critic only) ----------------------------------------------------------------------
 @term(3)
 def base_lin_vel(s: State) -> np.ndarray:

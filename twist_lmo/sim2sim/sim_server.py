@@ -297,7 +297,7 @@ class Robot:
         return cmd, None
 
     def sensors(self):
-        gyro, grav, q, dq, yaw = self.obs_hist[0]
+        gyro, grav, q, dq, yaw, foot_rel = self.obs_hist[0]
         n = self.noise
         if any(n.values()):
             r = self.rng
@@ -306,7 +306,7 @@ class Robot:
             q = q + r.uniform(-1, 1, q.shape) * n["joint_pos_rel"]
             dq = dq + r.uniform(-1, 1, dq.shape) * n["joint_vel"]
             yaw = yaw + r.uniform(-1, 1) * n["heading_error"]
-        return gyro, grav, q, dq, yaw
+        return gyro, grav, q, dq, yaw, foot_rel
 
     def step(self) -> None:
         t0 = time.perf_counter()
@@ -324,12 +324,12 @@ class Robot:
         w = self.world
         w.set_payload(self.payload)
         priv = self.privileged() if self.privileged is not None else None
-        gyro, grav, q, dq, yaw = self.sensors()
+        gyro, grav, q, dq, yaw, foot_rel = self.sensors()
         t1 = time.perf_counter()
         if self.args.drop_action > 0 and self.rng.random() < self.args.drop_action:
             self.counts["actions_dropped_injected"] += 1
         else:
-            out = self.ctrl.step(u, gyro, grav, q, dq, priv, yaw=yaw)
+            out = self.ctrl.step(u, gyro, grav, q, dq, priv, yaw=yaw, foot_rel=foot_rel)
             self.leg_targets = np.asarray(out, float)
         t2 = time.perf_counter()
         samples = w.step(self.leg_targets, self.upper_q, wrench, sample_every=1 if self.obs_delay_steps else 0)

@@ -299,13 +299,15 @@ class World:
         q = d.qpos[self.root_q + 3 : self.root_q + 7]
         return d.qpos[self.root_q : self.root_q + 3], q, quat_to_rot(q)
 
-    def sensors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    def sensors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:
         """What the robot measures: gyro (body frame), projected gravity, joint positions and velocities, yaw (the
-        IMU orientation's heading)."""
+        IMU orientation's heading), and each sole minus the pelvis in world axes (what the legs' forward kinematics
+        turned by the IMU orientation give; the leg odometry's input)."""
         d = self.data
         _, _, rot = self.base()
+        soles = d.site_xpos[self._foot_sites] if self._foot_sites is not None else d.xpos[self.foot_bodies]
         return (d.qvel[self.root_v + 3 : self.root_v + 6].copy(), -rot[2, :].copy(), d.qpos[self.qadr].copy(), d.qvel[self.dadr].copy(),
-                float(yaw_of(rot)))
+                float(yaw_of(rot)), soles - d.xpos[self.root_body])
 
     def foot_heights(self) -> np.ndarray:
         """Height of each sole (the model's foot sites; ankle bodies for a model without them), m."""

@@ -1,0 +1,37 @@
+"""Leg odometry: the base moves by minus the stance foot's motion relative to it; in the real env it tracks truth."""
+
+import numpy as np
+
+from twist_lmo import odometry
+from twist_lmo.config import load_config
+from twist_lmo.env import LmoEnv
+
+
+def test_the_lower_foot_carries_the_odometry():
+    before = np.array([[[0.0, 0.1, -0.75], [0.0, -0.1, -0.65]]])  # left foot down, right foot swinging
+    after = before.copy()
+    after[0, 0, :2] -= [0.03, 0.01]  # the stance foot moves back relative to the pelvis: the pelvis moved forward
+    after[0, 1, :2] += [0.06, 0.0]  # the swing foot's motion does not count
+    assert np.allclose(odometry.stance_weights(before), [[1.0, 0.0]], atol=1e-6)
+    assert np.allclose(odometry.advance(np.zeros((1, 2)), before, after), [[0.03, 0.01]], atol=1e-6)
+    level = before.copy()
+    level[0, 1, 2] = level[0, 0, 2]
+    assert np.allclose(odometry.stance_weights(level), [[0.5, 0.5]])
+
+
+def test_env_odometry_follows_the_base_of_the_real_model():
+    """The real model under random leg actions (upright assist off): the base leans and shuffles 4-7 cm; the
+    odometry stays within 2 cm of it, and its position error within 2 cm of the privileged one."""
+    cfg = load_config("env", ["env.threads=1", "env.observation_noise=false", "env.push.enabled=false", "env.curriculum.start=1.0"])
+    env = LmoEnv(cfg, num_envs=4)
+    env.reset()
+    start = env.state.base_pos[:, :2].copy()
+    assert np.allclose(env.state.odometry_position_error, env.state.position_error)
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        env.step(rng.uniform(-0.3, 0.3, (4, 12)))
+    s = env.state
+    moved = np.linalg.norm(s.base_pos[:, :2] - start, axis=1)
+    drift = np.linalg.norm(env.odometry_xy - s.base_pos[:, :2], axis=1)
+    assert moved.max() > 0.04 and np.all(drift < 0.02), (moved, drift)
+    assert np.allclose(s.odometry_position_error, s.position_error, atol=0.02)
