@@ -5,7 +5,8 @@ robot did: mean body velocity and yaw rate over the hold after the reference ram
 heading error against the integrated reference (leashed to the goal's 0.5 rad), falls, the highest foot lift
 (a policy that never lifts a foot cannot walk, whatever its return), and after the ramp the largest tilt of a sole
 on the ground and the smallest ankle-pitch margin to its soft limit (a squat held on one foot's toes, with that
-ankle at its limit, steps).
+ankle at its limit, steps), and the distance travelled with the leg odometry's final error against it
+(twist_lmo/odometry.py: what a student's ``odometry_position_error`` rests on).
 A quicker and more telling read of a training run than its return: does it step, walk, turn and squat when told?
 """
 
@@ -44,8 +45,8 @@ def ankle_margin(s) -> np.ndarray:
 def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None) -> dict[str, dict[str, float]]:
     """Per command: the reference it asks for and the measured mean vx, vy (body frame), yaw rate, final height,
     highest foot lift (m above the sole's standing height), largest tilt of a sole in contact (degrees) and
-    smallest ankle-pitch margin to the soft joint limit (rad, negative beyond it) after the ramp, and whether it
-    fell."""
+    smallest ankle-pitch margin to the soft joint limit (rad, negative beyond it) after the ramp, whether it
+    fell, the distance travelled (m) and how far the leg odometry ends from the true position (m)."""
     env = LmoEnv(evaluation_config(cfg, 8, hold_s + 1.0), seed=2000, threads=threads)
     env.schema.check_compatible(policy.schema, policy.obs_groups, what="policy")
     spec = env.command_spec
@@ -56,7 +57,7 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
     policy.reset(np.ones(len(u), bool))
     steps, settle = int(round(hold_s / env.dt)), int(round(RAMP_S / env.dt))
     vel, fell = [], np.zeros(len(u), bool)
-    sole0 = env.state.foot_pos[:, :, 2].copy()
+    sole0, start = env.state.foot_pos[:, :, 2].copy(), env.state.base_pos[:, :2].copy()
     lift, tilt, margin = np.zeros(len(u)), np.zeros(len(u)), ankle_margin(env.state)
     for k in range(steps):
         obs, _, dones, extras = env.step(policy.act(obs))
@@ -71,6 +72,8 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
             tilt = np.where(fell, tilt, np.maximum(tilt, np.where(s.foot_contact, np.degrees(np.arccos(up)), 0.0).max(axis=1)))
             margin = np.where(fell, margin, np.minimum(margin, ankle_margin(s)))
     mean = np.mean(vel, axis=0)
+    travel = np.linalg.norm(env.state.base_pos[:, :2] - start, axis=1)
+    drift = np.linalg.norm(env.odometry_xy - env.state.base_pos[:, :2], axis=1)
     target = u[:, :3] * spec.cruise
     return {
         name: {
@@ -79,18 +82,19 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
             "target_wz": target[i, 2], "wz": mean[i, 2],
             "target_h": u[i, 3], "h": float(env.state.base_pos[i, 2]), "heading_error": float(env.state.heading_error[i]),
             "foot_lift": float(lift[i]), "sole_tilt_deg": float(tilt[i]), "ankle_margin": float(margin[i]), "fell": float(fell[i]),
+            "travel": float(travel[i]), "odometry_drift": float(drift[i]),
         }
         for i, name in enumerate(PROBES)
     }
 
 
 def format_probe(result: dict[str, dict[str, float]]) -> str:
-    lines = ["| command | vx (target) | vy (target) | yaw rate (target) | height (target) | heading error | foot lift | stance sole tilt (°) | ankle margin | fell |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| command | vx (target) | vy (target) | yaw rate (target) | height (target) | heading error | foot lift | stance sole tilt (°) | ankle margin | travel (m) | odometry drift (m) | fell |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in result.items():
         lines.append(
             f"| {name} | {r['vx']:+.3f} ({r['target_vx']:+.2f}) | {r['vy']:+.3f} ({r['target_vy']:+.2f}) | "
-            f"{r['wz']:+.3f} ({r['target_wz']:+.2f}) | {r['h']:.3f} ({r['target_h']:.2f}) | {r['heading_error']:+.3f} | {r['foot_lift']:.3f} | {r['sole_tilt_deg']:.1f} | {r['ankle_margin']:+.3f} | {'yes' if r['fell'] else 'no'} |"
+            f"{r['wz']:+.3f} ({r['target_wz']:+.2f}) | {r['h']:.3f} ({r['target_h']:.2f}) | {r['heading_error']:+.3f} | {r['foot_lift']:.3f} | {r['sole_tilt_deg']:.1f} | {r['ankle_margin']:+.3f} | {r['travel']:.2f} | {r['odometry_drift']:.3f} | {'yes' if r['fell'] else 'no'} |"
         )
     return "\n".join(lines)
 
