@@ -42,9 +42,11 @@ scenarios:
 
 @pytest.fixture(scope="module")
 def exports():
-    """A tiny teacher (privileged inputs, supplied by the sim) and a tiny student, exported: {kind: folder}."""
+    """A tiny teacher (privileged inputs, supplied by the sim) and a tiny student (with the leg odometry, built by
+    the controller from the sim's foot positions), exported: {kind: folder}."""
     out = {}
-    for kind, extra in (("teacher", []), ("student", ["train.runner.obs_groups.actor=[policy]"])):
+    student = ["train.runner.obs_groups.actor=[policy]", "env.observations.policy.odometry_position_error={}"]
+    for kind, extra in (("teacher", []), ("student", student)):
         expid = f"s2s_{kind}"
         assert train.main([expid, "cpu", *TINY, *extra, "--fresh"]) == 0
         out[kind] = export.export(expid, steps=20, envs=1)[0]
