@@ -6,6 +6,10 @@ base: teacher
 
 env:
   short_history_length: 5           # past policy frames the student sees (the teacher's own view is rebuilt for it)
+  observations:
+    policy:                         # added after the teacher's policy terms; the teacher's view leaves it out
+      odometry_position_error: {noise: 0.02}   # the position goal against the leg odometry (docs/commands.md): a
+                                    #   deployable stand-in for the teacher's privileged position_error; s19 15/21, s18 without 11/21
 
 teacher:                            # the run being distilled; expid comes from the command line
   expid: null
