@@ -79,6 +79,8 @@ env:
     # fine kernels beside the coarse ones (session 7, t16): stop errors 0.045-0.055 m where t12 stopped 0.065-0.10 off
     track_heading_fine: {term: track_heading_exp, weight: 1.0, sigma: 0.1}
     track_position_fine: {term: track_position_exp, weight: 1.0, sigma: 0.1}
+    # session 8, t18: lmo_basic 21/21 (t16 17/21): the CoM over the feet while standing, and a fine height kernel
+    track_height_fine: {term: track_height_exp, weight: 1.0, sigma: 0.03}
     lin_vel_z_l2: {weight: -1.0}
     ang_vel_xy_l2: {weight: -0.05}
     flat_orientation_l2: {weight: -5.0}
@@ -94,6 +96,7 @@ env:
     feet_phase: {weight: 1.0, swing_height: 0.07, sigma: 0.05}
     feet_slip: {weight: -0.25}
     feet_flat_l2: {weight: -10.0}   # stance soles parallel to the ground (t15 squatted on one foot's toes)
+    com_over_feet_l2: {weight: -20.0}   # CoM over the feet while standing (t16 tipped backward rising from a squat)
     stand_still: {weight: -2.0}
     feet_lateral_distance: {weight: -10.0, min_distance: 0.16}
     termination: {weight: -100.0}
