@@ -88,6 +88,7 @@ def test_com_over_feet_measures_the_horizontal_offset_while_standing(base_state)
     assert np.allclose(R.com_over_feet_l2(crafted(standing, com=over)), 0.0)
     assert np.all(R.com_over_feet_l2(crafted(s, com=behind, moving=np.ones(4, bool))) == 0)  # walking: free
 
+
 def test_gait_terms_are_gated_by_moving(base_state):
     s, _ = base_state
     lifted = s.foot_pos.copy()

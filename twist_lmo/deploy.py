@@ -490,12 +490,15 @@ class LmoController:
         rel = rel.reshape(1, 2, 3) if rel.shape == (2, 3) else rel
         if rel.shape != (self.batch, 2, 3):
             raise DeployError(f"foot_rel must have shape (2, 3) or ({self.batch}, 2, 3), got {np.shape(foot_rel)}")
-        first = self.first
-        self.odometry_xy = np.where(first[:, None], 0.0, odometry.advance(self.odometry_xy, self.prev_foot_rel, rel))
+        first = self.first  # robots just reset start at the origin with the goal on them, as the heading goal does
+        self.prev_foot_rel[first] = rel[first]
+        self.odometry_xy[first] = 0.0
+        self.odometry_goal[first] = 0.0
+        self.odometry_xy = odometry.advance(self.odometry_xy, self.prev_foot_rel, rel)
         self.prev_foot_rel = rel.copy()
-        goal, error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, self.reference[:, :2], self.spec)
-        self.odometry_goal = np.where(first[:, None], self.odometry_xy, goal)
-        return rotate_planar(np.where(first[:, None], 0.0, error), -yaw)
+        velocity = np.where(first[:, None], 0.0, self.reference[:, :2])
+        self.odometry_goal, error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, velocity, self.spec)
+        return rotate_planar(error, -yaw)
 
     def _rows(self, x, size: int, what: str) -> np.ndarray:
         x = np.asarray(x, float)

@@ -305,16 +305,17 @@ class World:
         turned by the IMU orientation give; the leg odometry's input)."""
         d = self.data
         _, _, rot = self.base()
-        soles = d.site_xpos[self._foot_sites] if self._foot_sites is not None else d.xpos[self.foot_bodies]
         return (d.qvel[self.root_v + 3 : self.root_v + 6].copy(), -rot[2, :].copy(), d.qpos[self.qadr].copy(), d.qvel[self.dadr].copy(),
-                float(yaw_of(rot)), soles - d.xpos[self.root_body])
+                float(yaw_of(rot)), self._soles() - d.xpos[self.root_body])
+
+    def _soles(self) -> np.ndarray:
+        """(2, 3) world position of each sole: the model's foot sites, ankle bodies for a model without them (a copy)."""
+        d = self.data
+        return d.site_xpos[self._foot_sites].copy() if self._foot_sites is not None else d.xpos[self.foot_bodies].copy()
 
     def foot_heights(self) -> np.ndarray:
-        """Height of each sole (the model's foot sites; ankle bodies for a model without them), m."""
-        d = self.data
-        if self._foot_sites is not None:
-            return d.site_xpos[self._foot_sites, 2].copy()
-        return d.xpos[self.foot_bodies, 2].copy()
+        """Height of each sole, m."""
+        return self._soles()[:, 2]
 
     def foot_contact(self) -> tuple[np.ndarray, np.ndarray]:
         """Normal contact force (N) on each foot from the ground, and whether it exceeds CONTACT_FORCE_N."""
