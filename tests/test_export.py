@@ -251,6 +251,26 @@ def test_refuses_robot_without_the_policys_joints(exports):
         load_policy(d, mjcf_sha256="0" * 64)
 
 
+def test_controller_refuses_terms_it_cannot_build(copy_of):
+    """LmoController builds each term from one tick of measurements, at the size the observation registry gives."""
+    def rename(old, new):
+        return lambda m: next(t for t in m["observation"]["terms"] if t["name"] == old).update(name=new)
+
+    d = copy_of()
+    _edit_meta(d, rename("base_ang_vel", "base_lin_vel"))  # same size, but a privileged quantity
+    with pytest.raises(DeployError, match="observes 'base_lin_vel', which LmoController cannot build"):
+        LmoController.load(d)
+
+    def resize(m):  # consistent sizes (the frame still adds up), wrong split between two terms
+        sizes = {t["name"]: t for t in m["observation"]["terms"]}
+        sizes["gait_clock"]["size"] += 1
+        sizes["base_ang_vel"]["size"] -= 1
+
+    d = copy_of()
+    _edit_meta(d, resize)
+    with pytest.raises(DeployError, match="term 'gait_clock' has size 3, LmoController builds 2"):
+        LmoController.load(d)
+
 # ---- controller and eval -------------------------------------------------------------------------------------
 def _quiet_env(cfg, n):
     c = evaluation.evaluation_config(cfg, n, 20.0)

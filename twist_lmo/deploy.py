@@ -35,6 +35,7 @@ import numpy as np
 from twist_lmo import odometry
 from twist_lmo.commands import CommandSpec, advance_heading_goal, advance_position_goal, rotate_planar, shape_reference
 from twist_lmo.gait import GaitPrior, is_moving
+from twist_lmo.mdp.observations import TERMS as OBSERVATION_TERMS
 
 FORMAT_VERSION = 3  # 2: control.gait_prior; 3: commands.goal_leash, the squat posture in control.gait_prior
 READABLE_VERSIONS = (2, 3)  # a version-2 export has no heading goal and no squat posture, and runs as trained
@@ -427,10 +428,6 @@ class LmoController:
         self.obs_index = joint_index(self.joint_names, names, "policy's observation")
         self.action_index = joint_index(self.action_joint_names, names, "policy's action")
         self.num_robot_joints = len(names)
-        sizes = {
-            "command": 4, "reference": 4, "heading_error": 1, "odometry_position_error": 2, "gait_clock": 2, "base_ang_vel": 3, "projected_gravity": 3,
-            "joint_pos_rel": len(self.joint_names), "joint_vel": len(self.joint_names), "last_action": len(self.action_joint_names),
-        }
         self.terms = [(t["name"], int(t["size"])) for t in obs["terms"]]
         for name, size in self.terms:
             if name not in CONTROLLER_TERMS:
@@ -438,8 +435,9 @@ class LmoController:
                     f"the policy observes '{name}', which LmoController cannot build from one tick of measurements "
                     f"(it builds {list(CONTROLLER_TERMS)}); build the frame yourself and use DeployedStep"
                 )
-            if sizes[name] != size:
-                raise DeployError(f"policy.json: term '{name}' has size {size}, LmoController builds {sizes[name]}")
+            built = OBSERVATION_TERMS[name][1](len(self.joint_names), len(self.action_joint_names))
+            if built != size:
+                raise DeployError(f"policy.json: term '{name}' has size {size}, LmoController builds {built}")
         self.needs_odometry = "odometry_position_error" in dict(self.terms)
         self.needs_yaw = "heading_error" in dict(self.terms) or self.needs_odometry
         self.batch = int(batch)
