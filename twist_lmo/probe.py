@@ -6,7 +6,9 @@ heading error against the integrated reference (leashed to the goal's 0.5 rad), 
 (a policy that never lifts a foot cannot walk, whatever its return), and after the ramp the largest tilt of a sole
 on the ground and the smallest ankle-pitch margin to its soft limit (a squat held on one foot's toes, with that
 ankle at its limit, steps), and the distance travelled with the leg odometry's final error against it
-(twist_lmo/odometry.py: what a student's ``odometry_position_error`` rests on).
+(twist_lmo/odometry.py: what a student's ``odometry_position_error`` rests on) beside the stance slip: the summed
+horizontal motion of whichever sole moved least at each step, the drift no choice of stance foot can avoid (a
+drift well above it is the odometry choosing the wrong foot; near it, the gait's feet slide).
 A quicker and more telling read of a training run than its return: does it step, walk, turn and squat when told?
 """
 
@@ -46,7 +48,8 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
     """Per command: the reference it asks for and the measured mean vx, vy (body frame), yaw rate, final height,
     highest foot lift (m above the sole's standing height), largest tilt of a sole in contact (degrees) and
     smallest ankle-pitch margin to the soft joint limit (rad, negative beyond it) after the ramp, whether it
-    fell, the distance travelled (m) and how far the leg odometry ends from the true position (m)."""
+    fell, the distance travelled (m), how far the leg odometry ends from the true position (m) and the stance slip
+    (m, module docstring)."""
     env = LmoEnv(evaluation_config(cfg, 8, hold_s + 1.0), seed=2000, threads=threads)
     env.schema.check_compatible(policy.schema, policy.obs_groups, what="policy")
     spec = env.command_spec
@@ -59,12 +62,16 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
     vel, fell = [], np.zeros(len(u), bool)
     sole0, start = env.state.foot_pos[:, :, 2].copy(), env.state.base_pos[:, :2].copy()
     lift, tilt, margin = np.zeros(len(u)), np.zeros(len(u)), ankle_margin(env.state)
+    slip, soles = np.zeros((len(u), 2)), env.state.foot_pos[:, :, :2].copy()
     for k in range(steps):
         obs, _, dones, extras = env.step(policy.act(obs))
         fell |= dones & ~extras["time_outs"]
         policy.reset(dones)
         env.commands.set_external(ids, u)
         s = env.state
+        moved = np.where(dones[:, None, None], 0.0, s.foot_pos[:, :, :2] - soles)  # a reset is no slip
+        slip += moved[ids, np.linalg.norm(moved, axis=2).argmin(axis=1)]
+        soles = s.foot_pos[:, :, :2].copy()
         lift = np.where(fell, lift, np.maximum(lift, (s.foot_pos[:, :, 2] - sole0).max(axis=1)))
         if k >= settle:
             vel.append(np.concatenate([s.base_lin_vel[:, :2], s.base_ang_vel[:, 2:3]], axis=1))
@@ -82,19 +89,19 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
             "target_wz": target[i, 2], "wz": mean[i, 2],
             "target_h": u[i, 3], "h": float(env.state.base_pos[i, 2]), "heading_error": float(env.state.heading_error[i]),
             "foot_lift": float(lift[i]), "sole_tilt_deg": float(tilt[i]), "ankle_margin": float(margin[i]), "fell": float(fell[i]),
-            "travel": float(travel[i]), "odometry_drift": float(drift[i]),
+            "travel": float(travel[i]), "odometry_drift": float(drift[i]), "stance_slip": float(np.linalg.norm(slip[i])),
         }
         for i, name in enumerate(PROBES)
     }
 
 
 def format_probe(result: dict[str, dict[str, float]]) -> str:
-    lines = ["| command | vx (target) | vy (target) | yaw rate (target) | height (target) | heading error | foot lift | stance sole tilt (°) | ankle margin | travel (m) | odometry drift (m) | fell |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| command | vx (target) | vy (target) | yaw rate (target) | height (target) | heading error | foot lift | stance sole tilt (°) | ankle margin | travel (m) | odometry drift (m) | stance slip (m) | fell |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in result.items():
         lines.append(
             f"| {name} | {r['vx']:+.3f} ({r['target_vx']:+.2f}) | {r['vy']:+.3f} ({r['target_vy']:+.2f}) | "
-            f"{r['wz']:+.3f} ({r['target_wz']:+.2f}) | {r['h']:.3f} ({r['target_h']:.2f}) | {r['heading_error']:+.3f} | {r['foot_lift']:.3f} | {r['sole_tilt_deg']:.1f} | {r['ankle_margin']:+.3f} | {r['travel']:.2f} | {r['odometry_drift']:.3f} | {'yes' if r['fell'] else 'no'} |"
+            f"{r['wz']:+.3f} ({r['target_wz']:+.2f}) | {r['h']:.3f} ({r['target_h']:.2f}) | {r['heading_error']:+.3f} | {r['foot_lift']:.3f} | {r['sole_tilt_deg']:.1f} | {r['ankle_margin']:+.3f} | {r['travel']:.2f} | {r['odometry_drift']:.3f} | {r['stance_slip']:.3f} | {'yes' if r['fell'] else 'no'} |"
         )
     return "\n".join(lines)
 
