@@ -597,10 +597,7 @@ def load_suites(paths, spec, only=None):
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    out = Path(args.out) if args.out else None
-    if out:
-        out.mkdir(parents=True, exist_ok=True)
-    log = Logger(out / "cmd.log" if out else None, "cmd")
+    out, log = Logger.in_folder(args.out, "cmd")
     try:
         facts = load_facts(args.exported)
         if args.seeds < 1:

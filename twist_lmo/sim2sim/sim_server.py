@@ -57,6 +57,14 @@ class Logger:
         self.f = open(path, "a", buffering=1) if path else None
         self.tag = tag
 
+    @classmethod
+    def in_folder(cls, out: str | None, tag: str) -> tuple[Path | None, "Logger"]:
+        """The --out folder (created) and a logger to stderr that also writes ``<tag>.log`` there."""
+        folder = Path(out) if out else None
+        if folder:
+            folder.mkdir(parents=True, exist_ok=True)
+        return folder, cls(folder / f"{tag}.log" if folder else None, tag)
+
     def __call__(self, msg: str) -> None:
         line = f"[{self.tag} {time.strftime('%H:%M:%S')}] {msg}"
         print(line, file=sys.stderr, flush=True)
@@ -719,10 +727,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    out = Path(args.out) if args.out else None
-    if out:
-        out.mkdir(parents=True, exist_ok=True)
-    log = Logger(out / "sim.log" if out else None, "sim")
+    out, log = Logger.in_folder(args.out, "sim")
     try:
         facts = load_facts(args.exported)
         mjcf = Path(args.mjcf) if args.mjcf else None
