@@ -28,7 +28,7 @@ train:
       activation: elu
       obs_normalization: true
     algorithm:
-      class_name: PPO
+      class_name: twist_lmo.ppo:LmoPPO  # rsl-rl's PPO, minus the actor pass its symmetry extension makes only to log
       # bf16 autocast (rsl-rl's use_mixed_precision) with 3 epochs runs the loop at 0.63 of raw physics (these fp32
       # 5 epochs: 0.43), but its 60-min teacher t14 passed 14/21 lmo_basic seeds against t12's 17/21 (docs/teacher.md)
       use_mixed_precision: false
