@@ -53,3 +53,26 @@ def test_two_stops_with_two_touchdowns_each_pass_and_three_after_one_fail(tmp_pa
     assert ok and m["extra_touchdowns"] == 2  # 4 touchdowns at rest in all, at most 2 after either stop
     ok, m = play({120: 1, 130: 1, 140: 1, 280: 1})
     assert not ok and m["extra_touchdowns"] == 3
+
+
+def test_odometry_drift_is_the_final_gap_between_the_odometry_and_the_base(tmp_path):
+    path = tmp_path / "two_stops.yaml"
+    path.write_text(TWO_STOPS)
+    spec = command_spec(load_config("teacher"))
+    scenario = load_suite(path, spec).scenarios[0]
+
+    def play(drift_per_tick) -> tuple[dict, int]:
+        """The base walks 1 cm a tick; the odometry drifts from it by ``drift_per_tick`` a tick (None: unknown)."""
+        p = ScenarioPlayer(scenario, spec, np.zeros(2), 0.0)
+        k = 0
+        while not p.done:
+            p.command()
+            k += 1
+            xy = np.array([0.01 * k, 0.0])
+            odometry = None if drift_per_tick is None else xy + k * np.asarray(drift_per_tick)
+            p.observe(RobotSample(xy, 0.0, 0.0, 0.0, spec.stand_height, np.zeros(2), np.zeros(3), 0, False, odometry))
+        return p.metrics(), k
+
+    m, ticks = play([3e-4, -4e-4])
+    assert ticks == 300 and abs(m["odometry_drift_m"] - 300 * 5e-4) < 1e-9  # the final gap, not the path's
+    assert np.isnan(play(None)[0]["odometry_drift_m"])  # a sim2sim planner does not see the controller's odometry

@@ -515,6 +515,7 @@ class LmoEnv:
             heading_error=heading_error,
             position_error=rotate_planar(position_error, -yaw),  # heading frame
             odometry_position_error=rotate_planar(odometry_error, -yaw),
+            odometry_xy=self.odometry_xy.copy(),
             moving=moving,
             gait_phase=self.gait_phase.copy(),
             action=self.actions,

@@ -108,10 +108,12 @@ def robot_sample(s, i: int, fell: bool) -> RobotSample:
         torso_ang_vel=s.torso_ang_vel[i].copy(),
         touchdowns=int(s.touchdown[i].sum()),
         fell=fell,
+        odometry_xy=s.odometry_xy[i].copy(),
     )
 
 
-SHOWN = ("position_error_m", "heading_error_rad", "overshoot_m", "extra_touchdowns", "settle_time_s", "height_error_m", "com_sway_rms_m", "torso_ang_vel_rms")
+SHOWN = ("position_error_m", "heading_error_rad", "overshoot_m", "extra_touchdowns", "settle_time_s", "height_error_m", "com_sway_rms_m", "torso_ang_vel_rms",
+         "odometry_drift_m")
 
 
 def format_report(report: dict) -> str:
@@ -125,7 +127,7 @@ def format_report(report: dict) -> str:
             for k in SHOWN:
                 v = r["worst"][k]
                 lim = r["thresholds"].get(k)
-                cells.append(f"{v:.3f}" + (f" (≤{lim:g})" if lim is not None else ""))
+                cells.append(("—" if np.isnan(v) else f"{v:.3f}") + (f" (≤{lim:g})" if lim is not None else ""))
             lines.append(
                 f"| {sc} | {'pass' if r['passed'] else 'FAIL'} | {r['seeds_passed']}/{report['seeds']} | "
                 + " | ".join(cells)

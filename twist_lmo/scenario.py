@@ -41,6 +41,7 @@ class RobotSample:
     torso_ang_vel: np.ndarray  # (3,)
     touchdowns: int  # feet that touched down this tick
     fell: bool
+    odometry_xy: np.ndarray | None = None  # (2,) the leg odometry's position (docs/commands.md), where it is known
 
 
 @dataclass
@@ -185,8 +186,9 @@ class ScenarioPlayer:
         self.fell |= r.fell
         flags_zero = not np.any(self.u[:3])
         at_rest = flags_zero and np.all(self.ref[0, :3] == 0)
+        odometry = r.odometry_xy if r.odometry_xy is not None else (np.nan, np.nan)
         self.samples.append((self.t, r.xy[0], r.xy[1], r.yaw, r.planar_speed, r.yaw_rate, r.height, r.com_xy[0], r.com_xy[1],
-                             float(np.linalg.norm(r.torso_ang_vel)), r.touchdowns, at_rest, flags_zero))
+                             float(np.linalg.norm(r.torso_ang_vel)), r.touchdowns, at_rest, flags_zero, *odometry))
         if not seg.conditional and self.seg_t > seg.duration_s - 1.0:
             self._height_window.append(abs(r.height - float(self.u[3])))
         if seg.conditional:
@@ -214,8 +216,8 @@ class ScenarioPlayer:
 
     # --- score --------------------------------------------------------------------------------------------
     def metrics(self) -> dict:
-        a = np.array(self.samples, float) if self.samples else np.zeros((1, 13))
-        t, x, y, yaw, speed, yaw_rate, height, cx, cy, wnorm, touch, at_rest, still = a.T
+        a = np.array(self.samples, float) if self.samples else np.zeros((1, 15))
+        t, x, y, yaw, speed, yaw_rate, height, cx, cy, wnorm, touch, at_rest, still, ox, oy = a.T
         m = {
             "fell": bool(self.fell),
             "timed_out": bool(self.timed_out),
@@ -227,6 +229,7 @@ class ScenarioPlayer:
             "extra_touchdowns": extra_touchdowns(touch, at_rest > 0),
             "height_error_m": float(max(self.height_errors)) if self.height_errors else 0.0,
             "torso_ang_vel_rms": float(np.sqrt(np.mean(wnorm**2))),
+            "odometry_drift_m": float(np.hypot(ox[-1] - x[-1], oy[-1] - y[-1])),  # NaN where the odometry is not known
         }
         still_idx = still > 0
         if still_idx.sum() > 1:

@@ -29,6 +29,7 @@ METRICS = (
     "height_error_m",
     "com_sway_rms_m",
     "torso_ang_vel_rms",
+    "odometry_drift_m",
 )
 _SEGMENT_KEYS = {"primitive", "u", "sign", "height", "duration_s", "until", "timeout_s"}
 _SCENARIO_KEYS = {"name", "segments", "upper_body", "payload", "pushes", "pass"}
