@@ -7,16 +7,30 @@ from twist_lmo.config import load_config
 from twist_lmo.env import LmoEnv
 
 
-def test_the_lower_foot_carries_the_odometry():
+WALKING, AT_REST = np.array([False]), np.array([True])
+
+
+def test_the_lower_foot_carries_the_odometry_while_walking():
     before = np.array([[[0.0, 0.1, -0.75], [0.0, -0.1, -0.65]]])  # left foot down, right foot swinging
     after = before.copy()
     after[0, 0, :2] -= [0.03, 0.01]  # the stance foot moves back relative to the pelvis: the pelvis moved forward
     after[0, 1, :2] += [0.06, 0.0]  # the swing foot's motion does not count
-    assert np.allclose(odometry.stance_weights(before), [[1.0, 0.0]], atol=1e-6)
-    assert np.allclose(odometry.advance(np.zeros((1, 2)), before, after), [[0.03, 0.01]], atol=1e-6)
+    assert np.allclose(odometry.stance_weights(before, after, WALKING), [[1.0, 0.0]], atol=1e-6)
+    assert np.allclose(odometry.advance(np.zeros((1, 2)), before, after, WALKING), [[0.03, 0.01]], atol=1e-6)
     level = before.copy()
     level[0, 1, 2] = level[0, 0, 2]
-    assert np.allclose(odometry.stance_weights(level), [[0.5, 0.5]])
+    assert np.allclose(odometry.stance_weights(level, level, WALKING), [[0.5, 0.5]])
+
+
+def test_at_rest_the_foot_that_moved_least_carries_it():
+    """A held squat: the left sole stands tilted onto its toes, its centre 2 cm above the right one, which shuffles."""
+    before = np.array([[[0.0, 0.1, -0.54], [0.0, -0.1, -0.56]]])
+    after = before.copy()
+    after[0, 0, 0] -= 0.002  # the base creeps 2 mm forward over the standing left foot
+    after[0, 1, 0] += 0.02  # the right foot slides 2 cm forward
+    assert np.allclose(odometry.stance_weights(before, after, AT_REST), [[1.0, 0.0]], atol=1e-6)
+    assert np.allclose(odometry.advance(np.zeros((1, 2)), before, after, AT_REST), [[0.002, 0.0]], atol=1e-6)
+    assert np.allclose(odometry.advance(np.zeros((1, 2)), before, after, WALKING), [[-0.02, 0.0]], atol=1e-6)  # the lower foot
 
 
 def test_env_odometry_follows_the_base_of_the_real_model():

@@ -34,7 +34,7 @@ import numpy as np
 
 from twist_lmo import odometry
 from twist_lmo.commands import CommandSpec, advance_heading_goal, advance_position_goal, rotate_planar, shape_reference
-from twist_lmo.gait import GaitPrior, is_moving
+from twist_lmo.gait import GaitPrior, is_moving, reference_at_rest
 from twist_lmo.mdp.observations import TERMS as OBSERVATION_TERMS
 
 FORMAT_VERSION = 3  # 2: control.gait_prior; 3: commands.goal_leash, the squat posture in control.gait_prior
@@ -492,7 +492,7 @@ class LmoController:
         self.prev_foot_rel[first] = rel[first]
         self.odometry_xy[first] = 0.0
         self.odometry_goal[first] = 0.0
-        self.odometry_xy = odometry.advance(self.odometry_xy, self.prev_foot_rel, rel)
+        self.odometry_xy = odometry.advance(self.odometry_xy, self.prev_foot_rel, rel, reference_at_rest(self.reference))
         self.prev_foot_rel = rel.copy()
         velocity = np.where(first[:, None], 0.0, self.reference[:, :2])
         self.odometry_goal, error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, velocity, self.spec)

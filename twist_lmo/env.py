@@ -25,7 +25,7 @@ from twist_lmo.config import ConfigError, require_positive
 from twist_lmo.curriculum import MAX_LEVEL, Curriculum, upright_assist_torque
 from twist_lmo.deploy import control_targets
 from twist_lmo.footsteps import count_steps
-from twist_lmo.gait import GaitPrior, is_moving
+from twist_lmo.gait import GaitPrior, is_moving, reference_at_rest
 from twist_lmo.mdp import events as event_terms
 from twist_lmo.mdp import observations as obs_terms
 from twist_lmo.mdp import rewards as reward_terms
@@ -478,7 +478,7 @@ class LmoEnv:
             self.heading_goal, heading_error = advance_heading_goal(self.heading_goal, yaw, self.reference[:, 2], spec)
             self.position_goal, position_error = advance_position_goal(self.position_goal, xy, self.heading_goal, self.reference[:, :2], spec)
             foot_rel = foot_pos - qpos[:, None, 0:3]
-            self.odometry_xy = odometry.advance(self.odometry_xy, self.prev_foot_rel, foot_rel)
+            self.odometry_xy = odometry.advance(self.odometry_xy, self.prev_foot_rel, foot_rel, reference_at_rest(self.reference))
             self.prev_foot_rel = foot_rel
             self.odometry_goal, odometry_error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, self.reference[:, :2], spec)
         else:

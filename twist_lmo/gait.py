@@ -105,6 +105,11 @@ class GaitPrior:
         return offsets.reshape(len(phase), 2 * len(SWING_PATTERN))
 
 
+def reference_at_rest(reference: np.ndarray) -> np.ndarray:
+    """The shaped reference velocity has come to rest (a squat's height may still move): (N,) bool."""
+    return np.abs(reference[:, :3]).max(axis=1) <= 1e-6
+
+
 def is_moving(u: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """A command flag is set, or the shaped reference velocity has not yet come to rest: (N,) bool."""
-    return (np.abs(u[:, :3]).max(axis=1) > 0) | (np.abs(reference[:, :3]).max(axis=1) > 1e-6)
+    return (np.abs(u[:, :3]).max(axis=1) > 0) | ~reference_at_rest(reference)

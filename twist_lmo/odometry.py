@@ -3,9 +3,12 @@
 The teacher stops on its privileged position error (goal minus the true base position); a deployed robot does not
 know its position. It does know each foot's position relative to the pelvis in world-aligned axes (the legs'
 forward kinematics turned by the IMU orientation): while a foot stands still on the ground the base moves by
-minus that foot's relative motion. ``advance`` integrates this from the lower foot (the one in stance), so the
-position goal can be held against the odometry exactly as training holds it against the true position
-(``commands.advance_position_goal``). It drifts only where the stance foot slips.
+minus that foot's relative motion. ``advance`` integrates this from the stance foot, so the position goal can be
+held against the odometry exactly as training holds it against the true position
+(``commands.advance_position_goal``). The stance foot is the lower one while the reference moves; at rest, when
+the base barely moves, it is the foot that moved least relative to the pelvis (the lower-foot rule took a foot
+shuffling a few millimetres up for a stance sole tilted onto its toes, and drifted 0.14 m in a held squat where the
+feet slid 0.015 m). It drifts where the stance foot slips (the probe's stance-slip column).
 """
 
 from __future__ import annotations
@@ -13,17 +16,24 @@ from __future__ import annotations
 import numpy as np
 
 STANCE_SHARPNESS_M = 0.002  # height difference (m) over which the stance weight passes from one foot to the other
+REST_SHARPNESS_M = 0.001  # at rest: difference in relative motion (m per step) over which it passes
 
 
-def stance_weights(foot_rel: np.ndarray) -> np.ndarray:
-    """(N,2) weights, summing to one, of each foot being the stance foot: the lower foot relative to the pelvis."""
-    dz = foot_rel[:, 1, 2] - foot_rel[:, 0, 2]  # right above left: the left foot stands
+def stance_weights(prev_foot_rel: np.ndarray, foot_rel: np.ndarray, at_rest: np.ndarray) -> np.ndarray:
+    """(N,2) weights, summing to one, of each foot being the stance foot over one control step: the lower foot
+    relative to the pelvis at its start, or, where ``at_rest`` (N,) (the reference velocity is zero), the foot whose
+    horizontal position relative to the pelvis changed least."""
+    dz = prev_foot_rel[:, 1, 2] - prev_foot_rel[:, 0, 2]  # right above left: the left foot stands
     left = 0.5 * (1.0 + np.tanh(dz / (2 * STANCE_SHARPNESS_M)))
-    return np.stack([left, 1.0 - left], axis=1)
+    lower = np.stack([left, 1.0 - left], axis=1)
+    moved = np.sum((foot_rel[:, :, :2] - prev_foot_rel[:, :, :2]) ** 2, axis=2)
+    still = np.exp(-(moved - moved.min(axis=1, keepdims=True)) / (2 * REST_SHARPNESS_M**2))
+    return np.where(np.asarray(at_rest, bool)[:, None], still / still.sum(axis=1, keepdims=True), lower)
 
 
-def advance(xy: np.ndarray, prev_foot_rel: np.ndarray, foot_rel: np.ndarray) -> np.ndarray:
+def advance(xy: np.ndarray, prev_foot_rel: np.ndarray, foot_rel: np.ndarray, at_rest: np.ndarray) -> np.ndarray:
     """The odometry position (N,2) after one control step: minus the stance-weighted horizontal motion of the feet
-    relative to the pelvis (``foot_rel``: (N,2,3) foot minus pelvis position, world axes, now and one step ago)."""
-    w = stance_weights(prev_foot_rel)
+    relative to the pelvis (``foot_rel``: (N,2,3) foot minus pelvis position, world axes, now and one step ago;
+    ``at_rest``: (N,) the reference velocity in effect during the step is zero, gait.reference_at_rest)."""
+    w = stance_weights(prev_foot_rel, foot_rel, at_rest)
     return xy - np.einsum("nk,nkd->nd", w, foot_rel[:, :, :2] - prev_foot_rel[:, :, :2])
