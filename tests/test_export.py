@@ -285,7 +285,8 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
     actor = load_actor(run_dir(f"exp_{kind}"))
     env = _quiet_env(actor.cfg, 2)
     env.reset()
-    env.commands.set_external(np.array([1]), np.array([[1.0, 0.0, 0.0, env.command_spec.stand_height]]))  # walking: prior on
+    h = env.command_spec.stand_height  # robot 0 stands (the odometry's rule at rest), robot 1 walks (prior on, the lower-foot rule)
+    env.commands.set_external(np.array([0, 1]), np.array([[0.0, 0.0, 0.0, h], [1.0, 0.0, 0.0, h]]))
     priv_terms = env.schema["privileged"].terms
     from twist_lmo.mdp import observations as obs_terms
 
