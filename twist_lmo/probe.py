@@ -62,16 +62,15 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
     vel, fell = [], np.zeros(len(u), bool)
     sole0, start = env.state.foot_pos[:, :, 2].copy(), env.state.base_pos[:, :2].copy()
     lift, tilt, margin = np.zeros(len(u)), np.zeros(len(u)), ankle_margin(env.state)
-    slip, soles = np.zeros((len(u), 2)), env.state.foot_pos[:, :, :2].copy()
+    slip = np.zeros((len(u), 2))
     for k in range(steps):
         obs, _, dones, extras = env.step(policy.act(obs))
         fell |= dones & ~extras["time_outs"]
         policy.reset(dones)
         env.commands.set_external(ids, u)
         s = env.state
-        moved = np.where(dones[:, None, None], 0.0, s.foot_pos[:, :, :2] - soles)  # a reset is no slip
+        moved = np.where(dones[:, None, None], 0.0, s.foot_vel[:, :, :2] * env.dt)  # each sole this step; a reset is no slip
         slip += moved[ids, np.linalg.norm(moved, axis=2).argmin(axis=1)]
-        soles = s.foot_pos[:, :, :2].copy()
         lift = np.where(fell, lift, np.maximum(lift, (s.foot_pos[:, :, 2] - sole0).max(axis=1)))
         if k >= settle:
             vel.append(np.concatenate([s.base_lin_vel[:, :2], s.base_ang_vel[:, 2:3]], axis=1))
