@@ -6,6 +6,9 @@
 
   Physics and gains are stated here once and nowhere else:
   - dt 0.005 s, 4 substeps per 50 Hz control step (the decimation lives in cfg/env.yaml: control.decimation).
+  - Newton solver, 10 iterations (4 until session 10): with 4, loaded soles creep while the robot stands (t18@617
+    held at the stand command: 6.6 cm mean in 10 s, no touchdown); 10 halves that at the same raw physics rate,
+    20-50 change nothing more (docs/student.md, s20).
   - implicitfast integrator: actuator kv and joint damping are integrated implicitly, so PD at dt 0.005 is stable
     without Euler damping tricks.
   - Position-PD actuators (kp, kv) with torque clamped by the G1 effort limits (forcerange).
@@ -20,7 +23,7 @@
 -->
 <mujoco model="twist_lmo_g1_23dof">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.005" integrator="implicitfast" solver="Newton" iterations="4" ls_iterations="6" cone="pyramidal">
+  <option timestep="0.005" integrator="implicitfast" solver="Newton" iterations="10" ls_iterations="6" cone="pyramidal">
     <flag eulerdamp="disable"/>
   </option>
   <size memory="2M"/>
