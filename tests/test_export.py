@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from twist_lmo import deploy, export, train
+from twist_lmo import deploy, export, odometry, train
 from twist_lmo import eval as evaluation
 from twist_lmo.config import PROJECT_ROOT, ConfigError
 from twist_lmo.deploy import DeployError, ExportedPolicyAdapter, LmoController, load_policy
@@ -187,7 +187,7 @@ def test_refuses_missing_and_extra_metadata(copy_of):
 def test_refuses_other_format_version_and_inconsistent_sizes(copy_of):
     d = copy_of()
     _edit_meta(d, lambda m: m.update(format_version=99))
-    with pytest.raises(DeployError, match=r"format_version 99 is not one this version reads \(2, 3\)"):
+    with pytest.raises(DeployError, match=r"format_version 99 is not one this version reads \(2, 3, 4\)"):
         load_policy(d)
     d = copy_of("teacher_mlp")
     _edit_meta(d, lambda m: m["observation"].update(frame_size=76))
@@ -270,6 +270,31 @@ def test_controller_refuses_terms_it_cannot_build(copy_of):
     _edit_meta(d, resize)
     with pytest.raises(DeployError, match="term 'gait_clock' has size 3, LmoController builds 2"):
         LmoController.load(d)
+
+def test_controller_runs_the_odometry_stance_rule_the_export_names(copy_of):
+    """At rest the left (lower) sole slides 1 cm relative to the pelvis while the right stays: the rule the env trains
+    with takes the still right foot as the stance foot (no motion); 'lower_foot' takes the left one."""
+    def odometry_after_slide(directory):
+        ctl = LmoController.load(directory)
+        joints = np.asarray(ctl.policy.meta["robot"]["default_joint_pos"])
+        feet = np.array([[0.0, 0.1, -0.76], [0.0, -0.1, -0.73]])
+        for dx in (0.0, 0.01):
+            ctl.step([0, 0, 0, ctl.spec.stand_height], np.zeros(3), [0, 0, -1], joints, np.zeros_like(joints), yaw=0.0,
+                     foot_rel=feet + [[dx, 0, 0], [0, 0, 0]])
+        return ctl.odometry_xy[0]
+
+    d = copy_of("student_odometry")
+    assert json.loads((d / "policy.json").read_text())["control"]["odometry_stance"] == odometry.STANCE_RULE
+    np.testing.assert_allclose(odometry_after_slide(d), [0.0, 0.0], atol=1e-9)
+    _edit_meta(d, lambda m: m["control"].update(odometry_stance="lower_foot"))
+    np.testing.assert_allclose(odometry_after_slide(d), [-0.01, 0.0], atol=1e-6)
+    _edit_meta(d, lambda m: m["control"].update(odometry_stance="sideways"))
+    with pytest.raises(DeployError, match=r"control.odometry_stance 'sideways' is not one of \['lower_foot', 'least_motion_at_rest'\]"):
+        LmoController.load(d)
+    _edit_meta(d, lambda m: (m["control"].pop("odometry_stance"), m.update(format_version=3)))
+    with pytest.warns(UserWarning, match="format 3 does not record the odometry's stance rule"):
+        np.testing.assert_allclose(odometry_after_slide(d), [0.0, 0.0], atol=1e-9)
+
 
 # ---- controller and eval -------------------------------------------------------------------------------------
 def _quiet_env(cfg, n):

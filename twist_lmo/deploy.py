@@ -37,19 +37,20 @@ from twist_lmo.commands import CommandSpec, advance_heading_goal, advance_positi
 from twist_lmo.gait import GaitPrior, is_moving, reference_at_rest
 from twist_lmo.mdp.observations import TERMS as OBSERVATION_TERMS
 
-FORMAT_VERSION = 3  # 2: control.gait_prior; 3: commands.goal_leash, the squat posture in control.gait_prior
-READABLE_VERSIONS = (2, 3)  # a version-2 export has no heading goal and no squat posture, and runs as trained
+FORMAT_VERSION = 4  # 2: control.gait_prior; 3: commands.goal_leash, the squat posture in control.gait_prior; 4: control.odometry_stance
+READABLE_VERSIONS = (2, 3, 4)  # a version-2 export has no heading goal and no squat posture, and runs as trained
 BACKENDS = {"onnx": "policy.onnx", "torchscript": "policy.pt"}
 BACKEND_ALIASES = {"jit": "torchscript", "pt": "torchscript", "ort": "onnx"}
 
 # Every key policy.json must have, per section; anything else is refused as well (written by another version).
+# Older versions lack the keys added after them (SINCE_VERSION).
 METADATA_KEYS: dict[str, tuple[str, ...]] = {
     "": ("format_version", "robot", "control", "observation", "state", "model", "commands", "training", "versions", "files"),
     "robot": (
         "name", "mjcf", "mjcf_sha256", "joint_names", "action_joint_names", "default_joint_pos",
         "kp", "kd", "effort_limit", "joint_range", "stand_height",
     ),
-    "control": ("dt", "physics_dt", "decimation", "action_scale", "action_clip", "gait_period_s", "gait_prior", "target"),
+    "control": ("dt", "physics_dt", "decimation", "action_scale", "action_clip", "gait_period_s", "gait_prior", "target", "odometry_stance"),
     "observation": ("groups", "frame_size", "history_length", "terms", "privileged_size", "privileged_terms"),
     "state": ("size", "layout", "initial"),
     "model": (
@@ -61,6 +62,7 @@ METADATA_KEYS: dict[str, tuple[str, ...]] = {
     "versions": ("python", "numpy", "torch", "onnx", "onnxruntime", "mujoco", "rsl_rl"),
     "files": tuple(BACKENDS.values()),
 }
+SINCE_VERSION = {("commands", "goal_leash"): 3, ("control", "odometry_stance"): 4}
 TERM_KEYS = ("name", "size", "scale", "noise", "clip")
 FILE_KEYS = ("sha256", "bytes")
 LAYOUT_KEYS = ("name", "offset", "shape", "meaning")
@@ -100,11 +102,13 @@ def check_metadata(meta: dict, path: Path = Path("policy.json")) -> None:
     _check_keys(meta, METADATA_KEYS[""], "<top level>", path)
     if meta["format_version"] not in READABLE_VERSIONS:
         raise DeployError(f"{path}: format_version {meta['format_version']!r} is not one this version reads {READABLE_VERSIONS}")
+    version = meta["format_version"]
     for section, keys in METADATA_KEYS.items():
-        if section == "commands" and meta["format_version"] == 2:
-            keys = tuple(k for k in keys if k != "goal_leash")
         if section:
-            _check_keys(meta[section], keys, section, path)
+            _check_keys(meta[section], tuple(k for k in keys if SINCE_VERSION.get((section, k), 0) <= version), section, path)
+    stance = meta["control"].get("odometry_stance", odometry.STANCE_RULE)
+    if stance not in odometry.STANCE_RULES:
+        raise DeployError(f"{path}: control.odometry_stance {stance!r} is not one of {list(odometry.STANCE_RULES)}")
     obs, robot, state = meta["observation"], meta["robot"], meta["state"]
     for group in ("terms", "privileged_terms"):
         if not isinstance(obs[group], list):
@@ -439,6 +443,13 @@ class LmoController:
             if built != size:
                 raise DeployError(f"policy.json: term '{name}' has size {size}, LmoController builds {built}")
         self.needs_odometry = "odometry_position_error" in dict(self.terms)
+        self.odometry_stance = ctl.get("odometry_stance", odometry.STANCE_RULE)
+        if self.needs_odometry and "odometry_stance" not in ctl:
+            warnings.warn(
+                f"policy.json format {meta['format_version']} does not record the odometry's stance rule: running "
+                f"'{odometry.STANCE_RULE}' (the env's since session 9; a student exported before it trained with 'lower_foot')",
+                stacklevel=2,
+            )
         self.needs_yaw = "heading_error" in dict(self.terms) or self.needs_odometry
         self.batch = int(batch)
         self.state = step.initial_state(self.batch)
@@ -492,7 +503,8 @@ class LmoController:
         self.prev_foot_rel[first] = rel[first]
         self.odometry_xy[first] = 0.0
         self.odometry_goal[first] = 0.0
-        self.odometry_xy = odometry.advance(self.odometry_xy, self.prev_foot_rel, rel, reference_at_rest(self.reference))
+        at_rest = reference_at_rest(self.reference) & (self.odometry_stance != "lower_foot")
+        self.odometry_xy = odometry.advance(self.odometry_xy, self.prev_foot_rel, rel, at_rest)
         self.prev_foot_rel = rel.copy()
         velocity = np.where(first[:, None], 0.0, self.reference[:, :2])
         self.odometry_goal, error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, velocity, self.spec)

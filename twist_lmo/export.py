@@ -41,7 +41,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from twist_lmo import deploy
+from twist_lmo import deploy, odometry
 from twist_lmo.config import ConfigError
 from twist_lmo.curriculum import MAX_LEVEL
 from twist_lmo.env import LmoEnv, command_spec
@@ -296,6 +296,7 @@ def build_metadata(actor: TrainedActor, graph: DeployGraph, robot: Robot, files:
             "gait_prior": GaitPrior.from_cfg(cfg).to_dict(),
             "target": "clip(default_joint_pos[action_joint_names] + gait_prior offsets + action_scale * clip(action, -action_clip, action_clip), "
             "joint_range); the model files' targets output is this without the gait prior offsets (deploy.LmoController adds them)",
+            "odometry_stance": odometry.STANCE_RULE,
         },
         "observation": {
             "groups": list(graph.groups),
