@@ -1,7 +1,8 @@
 # The LMO environment: every key here may be overridden on the command line as env.<key>=<value>.
 env:
   mjcf: assets/scene_flat.xml       # physics (dt 0.005, solver) and PD gains are stated in the model
-  num_envs: 1024
+  num_envs: 512                     # 1024 until session 10: on a 2-core AVX2 host 512 runs twice the iterations per
+                                    #   minute; in 60 min as many lmo_basic passes, better wbvla forward/lateral (t19, docs/teacher.md)
   threads: 0                        # mujoco.batch threads, 0 = all cores
   seed: 0
   decimation: 4                     # physics substeps per control step: 0.005 s x 4 = 50 Hz
