@@ -18,7 +18,7 @@ import numpy as np
 STANCE_SHARPNESS_M = 0.002  # height difference (m) over which the stance weight passes from one foot to the other
 REST_SHARPNESS_M = 0.001  # at rest: difference in relative motion (m per step) over which it passes
 # The stance rules an export may name (policy.json control.odometry_stance); the env trains with STANCE_RULE.
-# "lower_foot" everywhere was the rule before session 10's format 4; students trained with it run it when deployed.
+# "lower_foot" everywhere was the rule until session 9; format 4 records the rule, so its students deploy with theirs.
 STANCE_RULE = "least_motion_at_rest"
 STANCE_RULES = ("lower_foot", STANCE_RULE)
 
