@@ -294,6 +294,12 @@ def test_controller_runs_the_odometry_stance_rule_the_export_names(copy_of):
     _edit_meta(d, lambda m: (m["control"].pop("odometry_stance"), m.update(format_version=3)))
     with pytest.warns(UserWarning, match="format 3 does not record the odometry's stance rule"):
         np.testing.assert_allclose(odometry_after_slide(d), [0.0, 0.0], atol=1e-9)
+    _edit_meta(d, lambda m: (m["commands"].pop("goal_leash"), m.update(format_version=2)))  # format 2: no leash either
+    with pytest.warns(UserWarning, match="format 2 does not record"):
+        LmoController.load(d)
+    _edit_meta(d, lambda m: m.update(format_version=3))
+    with pytest.raises(DeployError, match=r"'commands' is missing \['goal_leash'\]"):
+        LmoController.load(d)
 
 
 # ---- controller and eval -------------------------------------------------------------------------------------
