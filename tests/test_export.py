@@ -271,6 +271,7 @@ def test_controller_refuses_terms_it_cannot_build(copy_of):
     with pytest.raises(DeployError, match="term 'gait_clock' has size 3, LmoController builds 2"):
         LmoController.load(d)
 
+
 def test_controller_runs_the_odometry_stance_rule_the_export_names(copy_of):
     """At rest the left (lower) sole slides 1 cm relative to the pelvis while the right stays: the rule the env trains
     with takes the still right foot as the stance foot (no motion); 'lower_foot' takes the left one."""

@@ -97,16 +97,21 @@ def _check_keys(d, keys: Sequence[str], where: str, path: Path) -> None:
         raise DeployError(f"{path}: metadata has unknown keys in '{where}': {extra} (written by another exporter version?)")
 
 
+def odometry_stance(meta: dict) -> str:
+    """The leg odometry's stance rule the policy was trained with; exports before format 4 do not say (the env's)."""
+    return meta["control"].get("odometry_stance", odometry.STANCE_RULE)
+
+
 def check_metadata(meta: dict, path: Path = Path("policy.json")) -> None:
     """Refuse missing or extra keys, a foreign format version and inconsistent sizes; messages name the key."""
     _check_keys(meta, METADATA_KEYS[""], "<top level>", path)
-    if meta["format_version"] not in READABLE_VERSIONS:
-        raise DeployError(f"{path}: format_version {meta['format_version']!r} is not one this version reads {READABLE_VERSIONS}")
     version = meta["format_version"]
+    if version not in READABLE_VERSIONS:
+        raise DeployError(f"{path}: format_version {version!r} is not one this version reads {READABLE_VERSIONS}")
     for section, keys in METADATA_KEYS.items():
         if section:
             _check_keys(meta[section], tuple(k for k in keys if SINCE_VERSION.get((section, k), 0) <= version), section, path)
-    stance = meta["control"].get("odometry_stance", odometry.STANCE_RULE)
+    stance = odometry_stance(meta)
     if stance not in odometry.STANCE_RULES:
         raise DeployError(f"{path}: control.odometry_stance {stance!r} is not one of {list(odometry.STANCE_RULES)}")
     obs, robot, state = meta["observation"], meta["robot"], meta["state"]
@@ -443,11 +448,11 @@ class LmoController:
             if built != size:
                 raise DeployError(f"policy.json: term '{name}' has size {size}, LmoController builds {built}")
         self.needs_odometry = "odometry_position_error" in dict(self.terms)
-        self.odometry_stance = ctl.get("odometry_stance", odometry.STANCE_RULE)
+        self.stance_rule_at_rest = odometry_stance(meta) == odometry.STANCE_RULE  # lower_foot: the walking rule throughout
         if self.needs_odometry and "odometry_stance" not in ctl:
             warnings.warn(
                 f"policy.json format {meta['format_version']} does not record the odometry's stance rule: running "
-                f"'{odometry.STANCE_RULE}' (the env's since session 9; a student exported before it trained with 'lower_foot')",
+                f"'{odometry.STANCE_RULE}' (the env's since session 9; a student exported before it trained with '{odometry.LOWER_FOOT_RULE}')",
                 stacklevel=2,
             )
         self.needs_yaw = "heading_error" in dict(self.terms) or self.needs_odometry
@@ -503,7 +508,7 @@ class LmoController:
         self.prev_foot_rel[first] = rel[first]
         self.odometry_xy[first] = 0.0
         self.odometry_goal[first] = 0.0
-        at_rest = reference_at_rest(self.reference) & (self.odometry_stance != "lower_foot")
+        at_rest = reference_at_rest(self.reference) & self.stance_rule_at_rest
         self.odometry_xy = odometry.advance(self.odometry_xy, self.prev_foot_rel, rel, at_rest)
         self.prev_foot_rel = rel.copy()
         velocity = np.where(first[:, None], 0.0, self.reference[:, :2])

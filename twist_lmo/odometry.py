@@ -20,7 +20,8 @@ REST_SHARPNESS_M = 0.001  # at rest: difference in relative motion (m per step) 
 # The stance rules an export may name (policy.json control.odometry_stance); the env trains with STANCE_RULE.
 # "lower_foot" everywhere was the rule until session 9; format 4 records the rule, so its students deploy with theirs.
 STANCE_RULE = "least_motion_at_rest"
-STANCE_RULES = ("lower_foot", STANCE_RULE)
+LOWER_FOOT_RULE = "lower_foot"
+STANCE_RULES = (LOWER_FOOT_RULE, STANCE_RULE)
 
 
 def stance_weights(prev_foot_rel: np.ndarray, foot_rel: np.ndarray, at_rest: np.ndarray) -> np.ndarray:
