@@ -9,6 +9,10 @@
   - Newton solver, 10 iterations (4 until session 10): with 4, loaded soles creep while the robot stands (t18@617
     held at the stand command: 6.6 cm mean in 10 s, no touchdown); 10 halves that at the same raw physics rate,
     20-50 change nothing more (docs/student.md, s20).
+  - Elliptic friction cones (pyramidal until session 11): with pyramidal cones at dt 0.005 a standing foot loses its
+    contact force every 12th physics step and the soles creep backward, 1.7 cm/s with the PD alone at the default
+    pose and no policy (at dt 0.0025, or with elliptic cones, 0.0); every policy trained here crept 0.1 m in 10 s
+    of standing and drifted turning in place. Elliptic cones stop it and step faster (fewer constraint rows).
   - implicitfast integrator: actuator kv and joint damping are integrated implicitly, so PD at dt 0.005 is stable
     without Euler damping tricks.
   - Position-PD actuators (kp, kv) with torque clamped by the G1 effort limits (forcerange).
@@ -23,7 +27,7 @@
 -->
 <mujoco model="twist_lmo_g1_23dof">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.005" integrator="implicitfast" solver="Newton" iterations="10" ls_iterations="6" cone="pyramidal">
+  <option timestep="0.005" integrator="implicitfast" solver="Newton" iterations="10" ls_iterations="6" cone="elliptic">
     <flag eulerdamp="disable"/>
   </option>
   <size memory="2M"/>

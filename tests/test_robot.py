@@ -56,17 +56,26 @@ def test_feet_only_collision_and_sensors(robot):
     assert m.opt.timestep == pytest.approx(0.005)
 
 
-def test_pd_holds_default_pose_upright_for_10s(robot):
+def test_pd_holds_default_pose_upright_for_10s_on_still_soles(robot):
+    """Standing under PD alone the soles keep their contact force at every physics step and stay put: with pyramidal
+    friction cones at dt 0.005 a foot lost its force every 12th step and both soles crept backward 1.7 cm/s."""
     m = robot.model
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 0)
     mujoco.mj_forward(m, d)
     z0 = d.qpos[2]
-    for _ in range(int(10.0 / m.opt.timestep)):
+    steps = int(10.0 / m.opt.timestep)
+    sole_force, sole_xy = np.zeros((steps, 2)), np.zeros((steps, 2, 2))
+    for k in range(steps):
         mujoco.mj_step(m, d)
+        sole_force[k] = d.sensordata[robot.foot_touch_sensor_adr]
+        sole_xy[k] = d.site_xpos[robot.foot_site_ids, :2]
     assert abs(d.qpos[2] - z0) < 0.02
     up = np.array([1 - 2 * (d.qpos[4] ** 2 + d.qpos[5] ** 2)])  # z-z element of the rotation matrix
     assert up[0] > np.cos(0.1)
+    settled = steps // 2
+    assert sole_force[settled:].min() > 50.0, "a standing sole lost its contact force"
+    assert np.abs(sole_xy[-1] - sole_xy[settled]).max() < 0.002, "the standing soles crept"
 
 
 def test_missing_joint_is_a_clear_error(robot):

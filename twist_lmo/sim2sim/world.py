@@ -8,7 +8,7 @@ controller runs (implicit only in the joints' own damping). Joints of the model 
 (e.g. wrists) are held at their default angle by the model's own position gains when it has them, else by
 HOLD_GAINS. A joint the export names and the model lacks is an error naming it.
 By default the physics is harder than training: dt 0.001 s, 20 substeps per 50 Hz step, Newton with an elliptic
-friction cone and far more solver iterations, explicit PD (training: dt 0.005 x 4, pyramidal, 10 iterations,
+friction cone and far more solver iterations, explicit PD (training: dt 0.005 x 4, elliptic, 10 iterations,
 implicitfast with the model's position actuators).
 """
 
