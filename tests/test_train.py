@@ -53,7 +53,10 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
     # resume: same expid continues the iteration count and the CSV
     assert train.main(["tiny_a", "cpu", "train.max_iterations=4"]) == 0
     assert max(checkpoints(d)) == 3
-    assert [r["iteration"] for r in progress_rows(d)] == ["0", "1", "2", "3"]
+    rows = progress_rows(d)
+    assert [r["iteration"] for r in rows] == ["0", "1", "2", "3"]
+    steps = [int(r["env_steps"]) for r in rows]
+    assert steps == [steps[0] * (k + 1) for k in range(4)], steps  # the resumed curve goes on counting env steps
     suite = tmp_path / "tiny.yaml"
     suite.write_text(SHORT_SUITE)
     rc = evaluation.main(["tiny_a", "--suite", str(suite), "--seeds", "2", "--threads", "1"])

@@ -103,12 +103,17 @@ class LmoRunner(OnPolicyRunner):
     def save(self, path: str, infos: dict | None = None) -> None:
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
-        saved["infos"] = {**(infos or {}), "elapsed_s": self.clock()[0], "curriculum_level": self.env.env.curriculum.level}
+        saved["infos"] = {**(infos or {}), "elapsed_s": self.clock()[0], "env_steps": self.logger.tot_timesteps,
+                          "curriculum_level": self.env.env.curriculum.level}
         save_checkpoint(saved, Path(path))
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None) -> dict:
         infos = super().load(path, load_cfg, strict, map_location) or {}
         self.elapsed_before = float(infos.get("elapsed_s", 0.0))
+        # the learning curve's env steps go on from the checkpoint's (runs saved before session 11 lack the count:
+        # their iterations times this run's steps per iteration)
+        per_iteration = self.cfg["num_steps_per_env"] * self.env.num_envs
+        self.logger.tot_timesteps = int(infos.get("env_steps", (self.current_learning_iteration or 0) * per_iteration))
         self.env.env.set_curriculum_level(float(infos.get("curriculum_level", self.env.env.curriculum.level)))
         self.session_start = time.monotonic()
         return infos
