@@ -56,6 +56,27 @@ def test_resetting_some_envs_leaves_the_others_bit_identical():
     np.testing.assert_array_equal(oa["privileged"][others], ob["privileged"][others])
 
 
+def test_a_row_seeded_env_runs_the_same_whatever_its_batch_mates():
+    """Evaluation seeds each row: a scenario's run must not depend on which other scenarios share the batch."""
+    cfg = load_config("env", ["env.threads=1", "env.push.enabled=false"])
+    for term in cfg["env"]["randomization"].values():
+        term["enabled"] = False
+    runs = []
+    for seeds in ([5, 7, 9], [9, 11]):
+        env = LmoEnv(cfg, num_envs=len(seeds), seed=len(seeds), row_seeds=seeds)
+        ids = np.arange(len(seeds))
+        env.commands.set_external(ids, np.array([[1.0, 0.0, 0.0, 0.78]] * len(seeds)))
+        env.upper_body.set_external(ids, np.zeros((len(seeds), 11)))
+        frames = [env.reset()["policy"][seeds.index(9)].copy()]
+        for _ in range(15):
+            frames.append(env.step(np.full((len(seeds), 12), 0.1))[0]["policy"][seeds.index(9)].copy())
+        runs.append(np.array(frames))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    assert np.abs(runs[0][1:] - runs[0][:-1]).max() > 0  # the noise is on: something to compare
+    with pytest.raises(ValueError, match="row_seeds has 2 seeds for 3 envs"):
+        LmoEnv(cfg, num_envs=3, row_seeds=[1, 2])
+
+
 def test_reset_state_is_the_default_pose(cfg):
     env = LmoEnv(load_config("env", ["env.threads=1", "env.init_joint_noise=0"]), num_envs=3)
     np.testing.assert_allclose(env.state.joint_pos, np.tile(env.robot.default_joint_pos, (3, 1)))

@@ -144,7 +144,12 @@ class _EventContext:
 
 
 class LmoEnv:
-    def __init__(self, cfg: dict, num_envs: int | None = None, seed: int | None = None, threads: int | None = None):
+    def __init__(self, cfg: dict, num_envs: int | None = None, seed: int | None = None, threads: int | None = None,
+                 row_seeds: list[int] | None = None):
+        """``row_seeds`` (evaluation): one seed per env for the initial joint noise and the observation noise, so a
+        row's run depends on its own seed only, not on how many envs share the batch or in which order. Every other
+        draw comes from ``seed``; evaluation turns those off (randomization, pushes) or overrides them (commands,
+        upper body)."""
         self.cfg = cfg
         e = cfg["env"]
         require_positive(cfg, "env.num_envs", "env.decimation", "env.episode_length_s", "env.action_scale", "env.gait_period_s")
@@ -162,6 +167,9 @@ class LmoEnv:
         self.gait_period = float(e["gait_period_s"])
         self.gait_prior = GaitPrior.from_cfg(cfg)
         self.rng = np.random.default_rng(e["seed"] if seed is None else seed)
+        if row_seeds is not None and len(row_seeds) != self.num_envs:
+            raise ValueError(f"row_seeds has {len(row_seeds)} seeds for {self.num_envs} envs")
+        self._row_rngs = None if row_seeds is None else [np.random.default_rng(int(k)) for k in row_seeds]
         threads = e["threads"] if threads is None else threads
         self.batch = mujoco.batch.Batch(model, self.num_envs, nthread=int(threads), persistent=True)
         b = self.batch
@@ -283,7 +291,7 @@ class LmoEnv:
             fn(self.events, ids, rng, **params)
         self.events.context["payload"][ids] *= self.disturbance
         self._apply_model_context(ids)
-        q = r.default_joint_pos + rng.uniform(-self._init_noise, self._init_noise, (n, r.num_joints))
+        q = r.default_joint_pos + self._unit_noise(ids, r.num_joints) * self._init_noise
         q[:, r.upper_idx] = r.default_joint_pos[r.upper_idx]
         qpos = self._qpos[ids]
         qpos[:, r.qpos_adr] = np.clip(q, r.joint_range[:, 0], r.joint_range[:, 1])
@@ -314,6 +322,12 @@ class LmoEnv:
         ctrl = self._ctrl[ids]
         ctrl[:, r.actuator_ids] = r.default_joint_pos
         self._ctrl[ids] = ctrl
+
+    def _unit_noise(self, ids: np.ndarray, size: int) -> np.ndarray:
+        """(len(ids), size) uniform in [-1, 1]: from each row's own generator where ``row_seeds`` were given."""
+        if self._row_rngs is None:
+            return self.rng.uniform(-1.0, 1.0, (len(ids), size))
+        return np.stack([self._row_rngs[i].uniform(-1.0, 1.0, size) for i in ids]) if len(ids) else np.zeros((0, size))
 
     def _apply_model_context(self, ids: np.ndarray) -> None:
         """Write the sampled masses, payloads and gains of these envs into their per-sim model fields."""
@@ -540,7 +554,7 @@ class LmoEnv:
         n = self.num_envs
         frame = self.raw_frame(s)
         if self._noise_enabled:
-            frame = frame + self.rng.uniform(-1.0, 1.0, frame.shape) * self._frame_noise
+            frame = frame + self._unit_noise(np.arange(n), frame.shape[1]) * self._frame_noise
         if advance:
             self.frame_lag[:, 1:] = self.frame_lag[:, :-1]
             self.frame_lag[:, 0] = frame

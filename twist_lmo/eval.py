@@ -16,6 +16,7 @@ import csv
 import json
 import sys
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -52,7 +53,9 @@ def run_suites(policy, cfg: dict, suites: list[Suite], seeds: int = 3, threads: 
     """Run every scenario of every suite for ``seeds`` seeds at once; returns the report dict."""
     jobs = [(s, sc, k) for s in suites for sc in s.scenarios for k in range(seeds)]
     horizon = max(sc.max_duration_s for _, sc, _ in jobs) + 2.0
-    env = LmoEnv(evaluation_config(cfg, len(jobs), horizon), seed=1000, threads=threads)
+    # each run's noise is seeded by its suite, scenario and seed: the same in any mix of suites (``--suite`` alone)
+    row_seeds = [zlib.crc32(f"{su.name}/{sc.name}/{k}".encode()) for su, sc, k in jobs]
+    env = LmoEnv(evaluation_config(cfg, len(jobs), horizon), seed=1000, threads=threads, row_seeds=row_seeds)
     schema_groups = policy.obs_groups
     env.schema.check_compatible(policy.schema, schema_groups, what="policy")
     obs = env.reset()
