@@ -69,6 +69,8 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
     r = json.loads(report.read_text())
     assert set(r["suites"]["tiny"]["scenarios"]) == {"stand", "step"}
     assert len(r["suites"]["tiny"]["scenarios"]["stand"]["per_seed"]) == 2
+    runs = sum(row["seeds_passed"] for row in r["suites"]["tiny"]["scenarios"].values())
+    assert f"2 seeds; {runs}/4 runs pass" in (report.parent / "report.md").read_text()
     actor = evaluation.load_target("tiny_a", None)[0]
     held = probe.run_probe(actor, actor.cfg, hold_s=2.0, threads=1)
     assert set(held) == {"stand", "forward", "backward", "left", "right", "turn_left", "turn_right", "squat"}

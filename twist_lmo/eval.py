@@ -122,7 +122,9 @@ SHOWN = ("position_error_m", "heading_error_rad", "overshoot_m", "extra_touchdow
 def format_report(report: dict) -> str:
     lines = []
     for name, suite in report["suites"].items():
-        lines.append(f"### {name} ({'PASS' if suite['passed'] else 'FAIL'}, {report['seeds']} seeds)\n")
+        runs = sum(r["seeds_passed"] for r in suite["scenarios"].values())
+        total = len(suite["scenarios"]) * report["seeds"]
+        lines.append(f"### {name} ({'PASS' if suite['passed'] else 'FAIL'}, {report['seeds']} seeds; {runs}/{total} runs pass)\n")
         lines.append("| scenario | result | seeds | " + " | ".join(SHOWN) + " | failures |")
         lines.append("|---|---|---|" + "---|" * len(SHOWN) + "---|")
         for sc, r in suite["scenarios"].items():
