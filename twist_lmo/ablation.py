@@ -27,7 +27,7 @@ from tensordict import TensorDict
 from twist_lmo import runs
 from twist_lmo.config import PROJECT_ROOT, ConfigError
 from twist_lmo.env import command_spec
-from twist_lmo.eval import DEFAULT_SUITES, run_suites
+from twist_lmo.eval import DEFAULT_SUITES, run_suites, runs_passed
 from twist_lmo.policy import TrainedActor, load_actor
 from twist_lmo.runs import RunError, load_checkpoint, write_text
 from twist_lmo.suite import SuiteError, load_suite
@@ -102,7 +102,7 @@ def summarize(report: dict, actor: TrainedActor) -> dict:
         seeds = report["seeds"]
         out["lmo_basic_passed"] = sum(r["passed"] for r in basic.values())
         out["lmo_basic_total"] = len(basic)
-        out["lmo_basic_seed_passes"] = sum(r["seeds_passed"] for r in basic.values())
+        out["lmo_basic_seed_passes"] = runs_passed(basic)
         out["lmo_basic_seed_total"] = len(basic) * seeds
         out["lmo_basic_failed"] = sorted(n for n, r in basic.items() if not r["passed"])
         out["stop_error_mean_m"] = statistics.mean(r["mean"]["position_error_m"] for r in basic.values())

@@ -327,7 +327,7 @@ class LmoEnv:
         """(len(ids), size) uniform in [-1, 1]: from each row's own generator where ``row_seeds`` were given."""
         if self._row_rngs is None:
             return self.rng.uniform(-1.0, 1.0, (len(ids), size))
-        return np.stack([self._row_rngs[i].uniform(-1.0, 1.0, size) for i in ids]) if len(ids) else np.zeros((0, size))
+        return np.stack([self._row_rngs[i].uniform(-1.0, 1.0, size) for i in ids])
 
     def _apply_model_context(self, ids: np.ndarray) -> None:
         """Write the sampled masses, payloads and gains of these envs into their per-sim model fields."""

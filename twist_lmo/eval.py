@@ -119,11 +119,15 @@ SHOWN = ("position_error_m", "heading_error_rad", "overshoot_m", "extra_touchdow
          "odometry_drift_m")
 
 
+def runs_passed(scenarios: dict) -> int:
+    """How many scenario x seed runs of a suite's report rows passed."""
+    return sum(r["seeds_passed"] for r in scenarios.values())
+
+
 def format_report(report: dict) -> str:
     lines = []
     for name, suite in report["suites"].items():
-        runs = sum(r["seeds_passed"] for r in suite["scenarios"].values())
-        total = len(suite["scenarios"]) * report["seeds"]
+        runs, total = runs_passed(suite["scenarios"]), len(suite["scenarios"]) * report["seeds"]
         lines.append(f"### {name} ({'PASS' if suite['passed'] else 'FAIL'}, {report['seeds']} seeds; {runs}/{total} runs pass)\n")
         lines.append("| scenario | result | seeds | " + " | ".join(SHOWN) + " | failures |")
         lines.append("|---|---|---|" + "---|" * len(SHOWN) + "---|")
