@@ -35,16 +35,22 @@ def test_at_rest_the_foot_that_moved_least_carries_it():
 
 def test_env_odometry_follows_the_base_of_the_real_model():
     """The real model under random leg actions (upright assist off): the base leans and shuffles 4-7 cm; the
-    odometry stays within 3 cm of it (1-2 cm measured), and its position error within 3 cm of the privileged one."""
+    odometry stays within 3 cm of it (1-2 cm measured), and its position error within 3 cm of the privileged one.
+    Its velocity term is zero at a reset and integrates to its position."""
     cfg = load_config("env", ["env.threads=1", "env.observation_noise=false", "env.push.enabled=false", "env.curriculum.start=1.0"])
     env = LmoEnv(cfg, num_envs=4)
     env.reset()
     start = env.state.base_pos[:, :2].copy()
     assert np.allclose(env.state.odometry_position_error, env.state.position_error)
+    assert np.all(env.state.odometry_lin_vel == 0.0)
     rng = np.random.default_rng(0)
+    integrated = start.copy()  # the odometry's velocity (heading frame) turned back to the world and summed over the steps
     for _ in range(60):
         env.step(rng.uniform(-0.3, 0.3, (4, 12)))
+        v, yaw = env.state.odometry_lin_vel, env.state.yaw
+        integrated += env.dt * np.stack([np.cos(yaw) * v[:, 0] - np.sin(yaw) * v[:, 1], np.sin(yaw) * v[:, 0] + np.cos(yaw) * v[:, 1]], axis=1)
     s = env.state
+    np.testing.assert_allclose(integrated, env.odometry_xy, atol=1e-9)
     moved = np.linalg.norm(s.base_pos[:, :2] - start, axis=1)
     drift = np.linalg.norm(env.odometry_xy - s.base_pos[:, :2], axis=1)
     assert moved.max() > 0.04 and np.all(drift < 0.03) and drift.mean() < 0.5 * moved.mean(), (moved, drift)

@@ -69,7 +69,8 @@ LAYOUT_KEYS = ("name", "offset", "shape", "meaning")
 
 # The policy-frame terms LmoController can build from one tick of measurements.
 CONTROLLER_TERMS = ("command", "reference", "heading_error", "gait_clock", "base_ang_vel", "projected_gravity", "joint_pos_rel", "joint_vel",
-                    "last_action", "odometry_position_error")
+                    "last_action", "odometry_position_error", "odometry_lin_vel")
+ODOMETRY_TERMS = ("odometry_position_error", "odometry_lin_vel")  # what LmoController needs foot_rel= for
 
 
 class DeployError(ValueError):
@@ -401,9 +402,9 @@ class LmoController:
       (``meta['robot']['joint_names']``);
     - ``privileged`` (P,): teachers only;
     - ``yaw``: the pelvis heading (rad, from the IMU orientation), needed by policies that observe ``heading_error``
-      or ``odometry_position_error``;
+      or the leg odometry (``odometry_position_error``, ``odometry_lin_vel``);
     - ``foot_rel`` (2, 3): each sole's position minus the pelvis position, world-aligned axes, m (the legs' forward
-      kinematics turned by the IMU orientation; left, right), needed by policies that observe ``odometry_position_error``.
+      kinematics turned by the IMU orientation; left, right), needed by policies that observe the leg odometry.
 
     Returns the leg joint position targets (``action_joint_names`` order; ``action_index`` maps them into the
     robot's joint list). The reference shaping (commands.shape_reference), the gait clock, the gait prior's envelope
@@ -447,7 +448,7 @@ class LmoController:
             built = OBSERVATION_TERMS[name][1](len(self.joint_names), len(self.action_joint_names))
             if built != size:
                 raise DeployError(f"policy.json: term '{name}' has size {size}, LmoController builds {built}")
-        self.needs_odometry = "odometry_position_error" in dict(self.terms)
+        self.needs_odometry = any(name in ODOMETRY_TERMS for name, _ in self.terms)
         self.stance_rule_at_rest = odometry_stance(meta) == odometry.STANCE_RULE  # lower_foot: the walking rule throughout
         if self.needs_odometry and "odometry_stance" not in ctl:
             warnings.warn(
@@ -496,10 +497,11 @@ class LmoController:
         self.first[m] = True
         self.state[m] = 0.0
 
-    def _advance_odometry(self, foot_rel, yaw: np.ndarray) -> np.ndarray:
-        """One tick of the leg odometry and its position goal; returns goal minus odometry in the heading frame."""
+    def _advance_odometry(self, foot_rel, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One tick of the leg odometry and its position goal; returns goal minus odometry and the odometry's velocity
+        over the tick, both in the heading frame."""
         if foot_rel is None:
-            raise DeployError("this policy observes 'odometry_position_error': pass foot_rel= (each sole minus the pelvis, world axes, m)")
+            raise DeployError(f"this policy observes the leg odometry ({' or '.join(ODOMETRY_TERMS)}): pass foot_rel= (each sole minus the pelvis, world axes, m)")
         rel = np.asarray(foot_rel, float)
         rel = rel.reshape(1, 2, 3) if rel.shape == (2, 3) else rel
         if rel.shape != (self.batch, 2, 3):
@@ -509,11 +511,13 @@ class LmoController:
         self.odometry_xy[first] = 0.0
         self.odometry_goal[first] = 0.0
         at_rest = reference_at_rest(self.reference) & self.stance_rule_at_rest
-        self.odometry_xy = odometry.advance(self.odometry_xy, self.prev_foot_rel, rel, at_rest)
+        odometry_xy = odometry.advance(self.odometry_xy, self.prev_foot_rel, rel, at_rest)
+        odometry_vel = (odometry_xy - self.odometry_xy) / self.dt  # 0 on a first tick: the feet have not moved yet
+        self.odometry_xy = odometry_xy
         self.prev_foot_rel = rel.copy()
         velocity = np.where(first[:, None], 0.0, self.reference[:, :2])
         self.odometry_goal, error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, velocity, self.spec)
-        return rotate_planar(error, -yaw)
+        return rotate_planar(error, -yaw), rotate_planar(odometry_vel, -yaw)
 
     def _rows(self, x, size: int, what: str) -> np.ndarray:
         x = np.asarray(x, float)
@@ -532,7 +536,7 @@ class LmoController:
         qd = self._rows(joint_vel, self.num_robot_joints, "joint_vel")[:, self.obs_index]
         if self.needs_yaw:
             if yaw is None:
-                raise DeployError("this policy observes the heading (heading_error or odometry_position_error): pass yaw= (the pelvis heading from the IMU, rad)")
+                raise DeployError("this policy observes the heading (heading_error or the leg odometry): pass yaw= (the pelvis heading from the IMU, rad)")
             yaw = np.asarray(yaw, float).reshape(-1)
             if yaw.shape != (self.batch,):
                 raise DeployError(f"yaw must be a number or have shape ({self.batch},), got {np.shape(yaw)}")
@@ -540,7 +544,7 @@ class LmoController:
             _, heading_error = advance_heading_goal(self.heading_goal, yaw, np.where(self.first, 0.0, self.reference[:, 2]), self.spec)
             self.heading_goal = yaw + heading_error  # (the goal integrates the reference of the previous tick, as in training)
         if self.needs_odometry:
-            odometry_error = self._advance_odometry(foot_rel, yaw)
+            odometry_error, odometry_vel = self._advance_odometry(foot_rel, yaw)
         # robots past their first tick advance the clock and shape the reference (np.where: cheaper than masks here)
         self.phase = np.where(self.first, self.phase, np.mod(self.phase + self.dt / self.gait_period, 1.0))
         self.reference = np.where(self.first[:, None], self.reference, shape_reference(self.reference, u, self.spec))
@@ -557,6 +561,7 @@ class LmoController:
             "joint_vel": qd,
             "last_action": self.last_action,
             "odometry_position_error": odometry_error if self.needs_odometry else None,
+            "odometry_lin_vel": odometry_vel if self.needs_odometry else None,
         }
         self.frame = np.concatenate([parts[name] for name, _ in self.terms], axis=1)
         priv = None if privileged is None else self._rows(privileged, self.policy.privileged_size, "privileged")

@@ -218,6 +218,7 @@ class LmoEnv:
         self.position_goal = np.zeros((n, 2))
         self.odometry_xy = np.zeros((n, 2))  # leg odometry (odometry.py) and the position goal held against it
         self.odometry_goal = np.zeros((n, 2))
+        self.odometry_vel = np.zeros((n, 2))  # the odometry's displacement over the last control step / dt, world
         self.prev_foot_rel = np.zeros((n, 2, 3))
         self.gait_phase = np.zeros(n)
         self.gait_envelope = np.zeros(n)
@@ -316,6 +317,7 @@ class LmoEnv:
         self.prev_foot_rel[ids] = self.prev_foot_pos[ids] - self._qpos[ids][:, None, 0:3]
         self.odometry_xy[ids] = self._qpos[ids][:, 0:2]
         self.odometry_goal[ids] = self.odometry_xy[ids]
+        self.odometry_vel[ids] = 0.0
         self.prev_joint_vel[ids] = 0.0
         self.push_timer[ids] = rng.uniform(*self._push["interval_s"], n)
         self.push_left[ids] = 0.0
@@ -492,7 +494,9 @@ class LmoEnv:
             self.heading_goal, heading_error = advance_heading_goal(self.heading_goal, yaw, self.reference[:, 2], spec)
             self.position_goal, position_error = advance_position_goal(self.position_goal, xy, self.heading_goal, self.reference[:, :2], spec)
             foot_rel = foot_pos - qpos[:, None, 0:3]
-            self.odometry_xy = odometry.advance(self.odometry_xy, self.prev_foot_rel, foot_rel, reference_at_rest(self.reference))
+            odometry_xy = odometry.advance(self.odometry_xy, self.prev_foot_rel, foot_rel, reference_at_rest(self.reference))
+            self.odometry_vel = (odometry_xy - self.odometry_xy) / self.dt
+            self.odometry_xy = odometry_xy
             self.prev_foot_rel = foot_rel
             self.odometry_goal, odometry_error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, self.reference[:, :2], spec)
         else:
@@ -529,6 +533,7 @@ class LmoEnv:
             heading_error=heading_error,
             position_error=rotate_planar(position_error, -yaw),  # heading frame
             odometry_position_error=rotate_planar(odometry_error, -yaw),
+            odometry_lin_vel=rotate_planar(self.odometry_vel, -yaw),
             odometry_xy=self.odometry_xy.copy(),
             moving=moving,
             gait_phase=self.gait_phase.copy(),

@@ -82,6 +82,14 @@ def odometry_position_error(s: State) -> np.ndarray:
     return s.odometry_position_error
 
 
+@term(2)
+def odometry_lin_vel(s: State) -> np.ndarray:
+    """The leg odometry's horizontal velocity over the last control step, heading frame: the deployable twin of the
+    privileged ``base_lin_vel``, which the teacher's stops rest on and the student cannot recover from the noisy
+    ``odometry_position_error`` (its frame-to-frame noise alone spans ±2 m/s)."""
+    return s.odometry_lin_vel
+
+
 # --- privileged (teacher / critic only) ----------------------------------------------------------------------
 @term(3)
 def base_lin_vel(s: State) -> np.ndarray:

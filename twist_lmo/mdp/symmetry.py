@@ -45,6 +45,7 @@ TERM_MIRRORS = {
     "joint_vel": (_J_PERM, _J_SIGN),
     "last_action": (_A_PERM, _A_SIGN),
     "odometry_position_error": (None, [1, -1]),
+    "odometry_lin_vel": (None, [1, -1]),
     "base_lin_vel": (None, [1, -1, 1]),
     "position_error": (None, [1, -1]),
     "base_height": (None, [1]),
