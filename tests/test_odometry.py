@@ -3,6 +3,7 @@
 import numpy as np
 
 from twist_lmo import odometry
+from twist_lmo.commands import rotate_planar
 from twist_lmo.config import load_config
 from twist_lmo.env import LmoEnv
 
@@ -47,8 +48,7 @@ def test_env_odometry_follows_the_base_of_the_real_model():
     integrated = start.copy()  # the odometry's velocity (heading frame) turned back to the world and summed over the steps
     for _ in range(60):
         env.step(rng.uniform(-0.3, 0.3, (4, 12)))
-        v, yaw = env.state.odometry_lin_vel, env.state.yaw
-        integrated += env.dt * np.stack([np.cos(yaw) * v[:, 0] - np.sin(yaw) * v[:, 1], np.sin(yaw) * v[:, 0] + np.cos(yaw) * v[:, 1]], axis=1)
+        integrated += env.dt * rotate_planar(env.state.odometry_lin_vel, env.state.yaw)
     s = env.state
     np.testing.assert_allclose(integrated, env.odometry_xy, atol=1e-9)
     moved = np.linalg.norm(s.base_pos[:, :2] - start, axis=1)
