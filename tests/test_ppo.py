@@ -15,7 +15,7 @@ def test_mirror_loss_from_the_pass_equals_rsl_rls_own():
     cfg = load_config("teacher", TINY)
     assert cfg["train"]["runner"]["algorithm"]["class_name"] == "twist_lmo.ppo:LmoPPO"  # the default teacher's PPO
     runner, _ = train.build_runner(cfg, "ppo_pass", "cpu")
-    runner.learn_until_done(1, init_at_random_ep_len=True)  # one rollout in the storage, one update made
+    runner.learn_until_done(1)  # one rollout in the storage, one update made
     alg = runner.alg
     assert isinstance(alg, LmoPPO) and isinstance(alg.symmetry, SymmetryFromPass)
     batch = next(alg.storage.mini_batch_generator(2, 1))

@@ -38,6 +38,17 @@ def progress_rows(d):
         return list(csv.DictReader(f))
 
 
+def test_a_resumed_run_starts_its_robots_at_random_points_of_their_episodes():
+    """A resumed run's env is new: with every robot at step 0 its timeouts would come in one wave."""
+    assert train.main(["tiny_desync", "cpu", *TINY, "train.max_iterations=1", "--fresh"]) == 0
+    cfg, resuming = train.resolve_run_config("tiny_desync", "teacher", ["train.max_iterations=2"], fresh=False)
+    runner, env = train.build_runner(cfg, "tiny_desync", "cpu")
+    assert resuming and train.prepare_run(runner, cfg, "tiny_desync", "cpu", resuming) == 1
+    runner.learn_until_done(1)
+    steps = cfg["train"]["runner"]["num_steps_per_env"]
+    assert env.episode_length_buf.max() > steps, env.episode_length_buf  # at most `steps` when all start at 0
+
+
 def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
     assert train.main(["tiny_a", "cpu", *TINY, "train.max_iterations=2", "--fresh"]) == 0
     d = run_dir("tiny_a")

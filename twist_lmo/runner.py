@@ -129,10 +129,13 @@ class LmoRunner(OnPolicyRunner):
             self.save(str(Path(self.logger.log_dir) / f"model_{it}.pt"))
             raise StopTraining(f"wall-clock limit of {self.max_seconds / 60:.1f} min reached at iteration {it}")
 
-    def learn_until_done(self, num_iterations: int, init_at_random_ep_len: bool) -> str:
+    def learn_until_done(self, num_iterations: int) -> str:
+        """Train until the iteration count or the wall clock ends it. Every session of a run, a resumed one too,
+        starts its robots at random points of their episodes: a resumed run's env is new, and with every robot
+        at step 0 its timeouts would come in one wave each episode length (t21's resume: all 512 at once)."""
         self.total_iterations = (self.current_learning_iteration or 0) + num_iterations
         try:
-            self.learn(num_iterations, init_at_random_ep_len=init_at_random_ep_len)
+            self.learn(num_iterations, init_at_random_ep_len=True)
         except StopTraining as stop:
             return str(stop)
         return f"{num_iterations} iterations done"

@@ -559,7 +559,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{t['max_minutes']} min; {'BC weight' if s['algo'] == 'rlbc' else 'beta'}: {sched}; curriculum level {env.curriculum.level:.2f}",
             flush=True,
         )
-        why = runner.learn_until_done(remaining, init_at_random_ep_len=not resuming)
+        why = runner.learn_until_done(remaining)
         print(f"stopped: {why}; checkpoints in {d}", flush=True)
     except (ConfigError, RunError, SchemaMismatch) as e:
         print(f"error: {e}", file=sys.stderr)

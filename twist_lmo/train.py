@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         runner, env = build_runner(cfg, args.expid, device)
         remaining = prepare_run(runner, cfg, args.expid, device, resuming)
         print(f"training {args.expid} on {device}: {env.num_envs} envs, up to {remaining} iterations, {cfg['train']['max_minutes']} min", flush=True)
-        why = runner.learn_until_done(remaining, init_at_random_ep_len=not resuming)
+        why = runner.learn_until_done(remaining)
         print(f"stopped: {why}; checkpoints in {run_dir(args.expid)}", flush=True)
     except (ConfigError, RunError) as e:
         print(f"error: {e}", file=sys.stderr)
