@@ -26,7 +26,7 @@ KINDS = {
     "teacher_mlp": [],  # actor on [policy, privileged]
     "student_history": [*STUDENT, "env.short_history_length=5"],
     "student_odometry": [*STUDENT, "env.short_history_length=2", "env.observations.policy.odometry_position_error={noise: 0.01}",
-                         "env.observations.policy.odometry_lin_vel={noise: 0.05}"],
+                         "env.observations.policy.odometry_lin_vel={noise: 0.05}", "env.observations.policy.odometry_stance_vel={noise: 0.05}"],
     "student_gru": [*STUDENT, *RNN, "train.runner.actor.rnn_type=gru"],
     "student_estimator": [*STUDENT, "train.runner.actor.class_name=twist_lmo.estimator:VelocityEstimatorMLP", "train.runner.actor.estimate_dim=3"],
     "teacher_lstm": [*RNN, "train.runner.actor.rnn_type=lstm", "train.runner.actor.rnn_num_layers=2"],
@@ -88,7 +88,8 @@ def test_parity_for_each_policy_kind(exports, kind):
     assert layout == {"teacher_mlp": ["started"], "student_history": ["started", "history"], "student_odometry": ["started", "history"],
                       "student_gru": ["started", "rnn_h"], "student_estimator": ["started"], "teacher_lstm": ["started", "rnn_h", "rnn_c"]}[kind]
     names = [t["name"] for t in meta["observation"]["terms"]]
-    assert ("odometry_position_error" in names) == ("odometry_lin_vel" in names) == (kind == "student_odometry")
+    odometry_terms = {"odometry_position_error", "odometry_lin_vel", "odometry_stance_vel"}
+    assert (odometry_terms <= set(names)) == (kind == "student_odometry") and (not odometry_terms & set(names)) == (kind != "student_odometry")
     assert ("privileged" in meta["observation"]["groups"]) == kind.startswith("teacher")
     assert meta["model"]["rnn_type"] == {"student_gru": "gru", "teacher_lstm": "lstm"}.get(kind)
     assert meta["robot"]["action_joint_names"][0] == "left_hip_pitch_joint" and len(meta["robot"]["action_joint_names"]) == 12
@@ -325,7 +326,7 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
     from twist_lmo.mdp import observations as obs_terms
 
     leg_ctrl = env.robot.actuator_ids[env.robot.leg_idx]
-    resets, envelope, odometry_speed = 0, 0.0, 0.0
+    resets, envelope, odometry_speed, stance_speed = 0, 0.0, 0.0, 0.0
     for k in range(150):
         s = env.state
         priv = np.concatenate([obs_terms.TERMS[t.name][0](s) for t in priv_terms], axis=1) if ctl.policy.needs_privileged else None
@@ -333,6 +334,7 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
         targets = ctl.step(s.command, s.base_ang_vel, s.projected_gravity, s.joint_pos, s.joint_vel, priv, yaw=s.yaw, foot_rel=foot_rel)
         assert np.abs(ctl.frame - env.raw_frame(s)).max() < 1e-12
         odometry_speed = max(odometry_speed, np.abs(s.odometry_lin_vel[1]).max())
+        stance_speed = max(stance_speed, np.abs(s.odometry_stance_vel[1]).max())
         assert targets.shape == (2, 12)
         _, _, dones, _ = env.step(ctl.last_action)
         envelope = max(envelope, ctl.envelope[1])
@@ -344,7 +346,7 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
         ctl.reset(dones)
         resets += int(dones.sum())
     assert resets >= 1
-    assert odometry_speed > 0.1  # the walking robot's odometry velocity was in the frames compared (where observed)
+    assert odometry_speed > 0.1 and stance_speed > 0.05  # the walking robot's odometry velocities were in the frames compared (where observed)
     assert envelope == 1.0 and np.ptp(ctl.gait_prior.leg_offsets(np.linspace(0, 1, 5), np.ones(5))) > 0.3
     # single-robot form: 1-D inputs give 1-D targets
     one = LmoController.load(d)

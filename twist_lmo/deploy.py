@@ -69,8 +69,8 @@ LAYOUT_KEYS = ("name", "offset", "shape", "meaning")
 
 # The policy-frame terms LmoController can build from one tick of measurements.
 CONTROLLER_TERMS = ("command", "reference", "heading_error", "gait_clock", "base_ang_vel", "projected_gravity", "joint_pos_rel", "joint_vel",
-                    "last_action", "odometry_position_error", "odometry_lin_vel")
-ODOMETRY_TERMS = ("odometry_position_error", "odometry_lin_vel")  # what LmoController needs foot_rel= for
+                    "last_action", "odometry_position_error", "odometry_lin_vel", "odometry_stance_vel")
+ODOMETRY_TERMS = ("odometry_position_error", "odometry_lin_vel", "odometry_stance_vel")  # what LmoController needs foot_rel= for
 
 
 class DeployError(ValueError):
@@ -402,7 +402,7 @@ class LmoController:
       (``meta['robot']['joint_names']``);
     - ``privileged`` (P,): teachers only;
     - ``yaw``: the pelvis heading (rad, from the IMU orientation), needed by policies that observe ``heading_error``
-      or the leg odometry (``odometry_position_error``, ``odometry_lin_vel``);
+      or the leg odometry (``odometry_position_error``, ``odometry_lin_vel``, ``odometry_stance_vel``);
     - ``foot_rel`` (2, 3): each sole's position minus the pelvis position, world-aligned axes, m (the legs' forward
       kinematics turned by the IMU orientation; left, right), needed by policies that observe the leg odometry.
 
@@ -464,6 +464,7 @@ class LmoController:
         self.odometry_xy = np.zeros((self.batch, 2))
         self.odometry_goal = np.zeros((self.batch, 2))
         self.prev_foot_rel = np.zeros((self.batch, 2, 3))
+        self.odometry_window = odometry.WindowVelocity(self.batch, odometry.stance_window_steps(self.gait_period, self.dt), self.dt)
         self.phase = np.zeros(self.batch)
         self.envelope = np.zeros(self.batch)
         self.last_action = np.zeros((self.batch, len(self.action_joint_names)))
@@ -497,9 +498,9 @@ class LmoController:
         self.first[m] = True
         self.state[m] = 0.0
 
-    def _advance_odometry(self, foot_rel, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One tick of the leg odometry and its position goal; returns goal minus odometry and the odometry's velocity
-        over the tick, both in the heading frame."""
+    def _advance_odometry(self, foot_rel, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One tick of the leg odometry and its position goal; returns goal minus odometry, the odometry's velocity
+        over the tick and its mean over the last stance, all in the heading frame."""
         if foot_rel is None:
             raise DeployError(f"this policy observes the leg odometry ({' or '.join(ODOMETRY_TERMS)}): pass foot_rel= (each sole minus the pelvis, world axes, m)")
         rel = np.asarray(foot_rel, float)
@@ -510,14 +511,16 @@ class LmoController:
         self.prev_foot_rel[first] = rel[first]
         self.odometry_xy[first] = 0.0
         self.odometry_goal[first] = 0.0
+        self.odometry_window.reset(first, self.odometry_xy[first])
         at_rest = reference_at_rest(self.reference) & self.stance_rule_at_rest
         odometry_xy = odometry.advance(self.odometry_xy, self.prev_foot_rel, rel, at_rest)
         odometry_vel = (odometry_xy - self.odometry_xy) / self.dt  # 0 on a first tick: the feet have not moved yet
         self.odometry_xy = odometry_xy
+        stance_vel = self.odometry_window.advance(odometry_xy)
         self.prev_foot_rel = rel.copy()
         velocity = np.where(first[:, None], 0.0, self.reference[:, :2])
         self.odometry_goal, error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, velocity, self.spec)
-        return rotate_planar(error, -yaw), rotate_planar(odometry_vel, -yaw)
+        return rotate_planar(error, -yaw), rotate_planar(odometry_vel, -yaw), rotate_planar(stance_vel, -yaw)
 
     def _rows(self, x, size: int, what: str) -> np.ndarray:
         x = np.asarray(x, float)
@@ -544,7 +547,7 @@ class LmoController:
             _, heading_error = advance_heading_goal(self.heading_goal, yaw, np.where(self.first, 0.0, self.reference[:, 2]), self.spec)
             self.heading_goal = yaw + heading_error  # (the goal integrates the reference of the previous tick, as in training)
         if self.needs_odometry:
-            odometry_error, odometry_vel = self._advance_odometry(foot_rel, yaw)
+            odometry_error, odometry_vel, odometry_stance_vel = self._advance_odometry(foot_rel, yaw)
         # robots past their first tick advance the clock and shape the reference (np.where: cheaper than masks here)
         self.phase = np.where(self.first, self.phase, np.mod(self.phase + self.dt / self.gait_period, 1.0))
         self.reference = np.where(self.first[:, None], self.reference, shape_reference(self.reference, u, self.spec))
@@ -562,6 +565,7 @@ class LmoController:
             "last_action": self.last_action,
             "odometry_position_error": odometry_error if self.needs_odometry else None,
             "odometry_lin_vel": odometry_vel if self.needs_odometry else None,
+            "odometry_stance_vel": odometry_stance_vel if self.needs_odometry else None,
         }
         self.frame = np.concatenate([parts[name] for name, _ in self.terms], axis=1)
         priv = None if privileged is None else self._rows(privileged, self.policy.privileged_size, "privileged")

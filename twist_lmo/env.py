@@ -219,6 +219,8 @@ class LmoEnv:
         self.odometry_xy = np.zeros((n, 2))  # leg odometry (odometry.py) and the position goal held against it
         self.odometry_goal = np.zeros((n, 2))
         self.odometry_vel = np.zeros((n, 2))  # the odometry's displacement over the last control step / dt, world
+        self.odometry_window = odometry.WindowVelocity(n, odometry.stance_window_steps(self.gait_period, self.dt), self.dt)
+        self.odometry_stance_vel = np.zeros((n, 2))  # its mean over the last stance (odometry.WindowVelocity), world
         self.prev_foot_rel = np.zeros((n, 2, 3))
         self.gait_phase = np.zeros(n)
         self.gait_envelope = np.zeros(n)
@@ -318,6 +320,8 @@ class LmoEnv:
         self.odometry_xy[ids] = self._qpos[ids][:, 0:2]
         self.odometry_goal[ids] = self.odometry_xy[ids]
         self.odometry_vel[ids] = 0.0
+        self.odometry_window.reset(ids, self.odometry_xy[ids])
+        self.odometry_stance_vel[ids] = 0.0
         self.prev_joint_vel[ids] = 0.0
         self.push_timer[ids] = rng.uniform(*self._push["interval_s"], n)
         self.push_left[ids] = 0.0
@@ -497,6 +501,7 @@ class LmoEnv:
             odometry_xy = odometry.advance(self.odometry_xy, self.prev_foot_rel, foot_rel, reference_at_rest(self.reference))
             self.odometry_vel = (odometry_xy - self.odometry_xy) / self.dt
             self.odometry_xy = odometry_xy
+            self.odometry_stance_vel = self.odometry_window.advance(odometry_xy)
             self.prev_foot_rel = foot_rel
             self.odometry_goal, odometry_error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, self.reference[:, :2], spec)
         else:
@@ -534,6 +539,7 @@ class LmoEnv:
             position_error=rotate_planar(position_error, -yaw),  # heading frame
             odometry_position_error=rotate_planar(odometry_error, -yaw),
             odometry_lin_vel=rotate_planar(self.odometry_vel, -yaw),
+            odometry_stance_vel=rotate_planar(self.odometry_stance_vel, -yaw),
             odometry_xy=self.odometry_xy.copy(),
             moving=moving,
             gait_phase=self.gait_phase.copy(),

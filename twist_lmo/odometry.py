@@ -42,3 +42,32 @@ def advance(xy: np.ndarray, prev_foot_rel: np.ndarray, foot_rel: np.ndarray, at_
     ``at_rest``: (N,) the reference velocity in effect during the step is zero, gait.reference_at_rest)."""
     w = stance_weights(prev_foot_rel, foot_rel, at_rest)
     return xy - np.einsum("nk,nkd->nd", w, foot_rel[:, :, :2] - prev_foot_rel[:, :, :2])
+
+
+def stance_window_steps(gait_period_s: float, dt: float) -> int:
+    """Control steps in half a gait period: one stance, over which a foot switch's jolt averages out."""
+    return max(1, int(round(0.5 * gait_period_s / dt)))
+
+
+class WindowVelocity:
+    """The mean velocity (N,2) of a position track over its last ``steps`` control steps.
+
+    The per-step odometry velocity is as noisy as the signal while sidestepping (stance switches, sole slip: the
+    probe's odometry-velocity column); its mean over one stance is what a stop can be judged by. A ring of the last
+    ``steps`` positions, filled with the position at a reset, so the mean starts at zero and ramps in, the same in
+    the env and in LmoController.
+    """
+
+    def __init__(self, num: int, steps: int, dt: float):
+        self.track = np.zeros((num, steps, 2))
+        self.index = 0  # the slot holding the position ``steps`` steps ago, for every row (resets fill whole rows)
+        self.span_s = steps * dt
+
+    def reset(self, rows, xy: np.ndarray) -> None:
+        self.track[rows] = np.asarray(xy, float)[:, None, :]
+
+    def advance(self, xy: np.ndarray) -> np.ndarray:
+        velocity = (xy - self.track[:, self.index]) / self.span_s
+        self.track[:, self.index] = xy
+        self.index = (self.index + 1) % self.track.shape[1]
+        return velocity

@@ -90,6 +90,14 @@ def odometry_lin_vel(s: State) -> np.ndarray:
     return s.odometry_lin_vel
 
 
+@term(2)
+def odometry_stance_vel(s: State) -> np.ndarray:
+    """The leg odometry's mean horizontal velocity over the last half gait period (one stance), heading frame: the
+    per-step ``odometry_lin_vel`` without its stance-switch jolts (as large as the signal while sidestepping), at the
+    cost of a lag of a quarter period."""
+    return s.odometry_stance_vel
+
+
 # --- privileged (teacher / critic only) ----------------------------------------------------------------------
 @term(3)
 def base_lin_vel(s: State) -> np.ndarray:

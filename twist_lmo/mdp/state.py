@@ -38,6 +38,7 @@ class State:
     position_error: np.ndarray  # (N,2) position goal - base xy, in the heading frame, m
     odometry_position_error: np.ndarray  # (N,2) the same goal held against the leg odometry (odometry.py), heading frame, m
     odometry_lin_vel: np.ndarray  # (N,2) the leg odometry's displacement over the last control step / dt, heading frame, m/s
+    odometry_stance_vel: np.ndarray  # (N,2) its mean over the last half gait period (one stance), heading frame, m/s
     odometry_xy: np.ndarray  # (N,2) the leg odometry's base position, world, m (equal to base_pos at reset)
     moving: np.ndarray  # (N,) bool: a flag is set or the reference has not yet come to rest
     gait_phase: np.ndarray  # (N,) in [0, 1)

@@ -46,6 +46,7 @@ TERM_MIRRORS = {
     "last_action": (_A_PERM, _A_SIGN),
     "odometry_position_error": (None, [1, -1]),
     "odometry_lin_vel": (None, [1, -1]),
+    "odometry_stance_vel": (None, [1, -1]),
     "base_lin_vel": (None, [1, -1, 1]),
     "position_error": (None, [1, -1]),
     "base_height": (None, [1]),
