@@ -20,6 +20,7 @@ train:
   max_minutes: 30
   eval_interval: 100
   runner:
+    torch_compile_mode: null        # eager: no student has been trained or measured compiled
     obs_groups:
       actor: [policy]               # the deployable group only (enforced; no privileged term reaches the actor)
       critic: [teacher_policy, privileged]  # the critic is not deployed: the teacher's inputs, so it can start from the teacher's critic

@@ -13,6 +13,10 @@ train:
     save_interval: 20
     check_for_nan: true
     logger: tensorboard
+    # torch.compile of actor and critic (rsl-rl; the checkpoints hold the plain modules): on the 2-core AVX2 host
+    # +16 % loop rate (bench train, alternating, idle), and t26 with it 836 iterations in 60 min (docs/teacher.md).
+    # Needs a C++ compiler on CPU, triton on CUDA; null runs eager.
+    torch_compile_mode: default
     obs_groups:
       actor: [policy, privileged]
       critic: [policy, privileged]

@@ -25,7 +25,7 @@ from twist_lmo.sim2sim.redis_util import INSTALL_HINT, Link, LocalRedis, find_re
 from twist_lmo.sim2sim.world import Physics, World, WorldError
 
 TINY = ["env.num_envs=8", "env.threads=1", "train.eval_interval=0", "train.runner.num_steps_per_env=8",
-        "train.max_iterations=1", "train.torch_threads=1"]
+        "train.max_iterations=1", "train.torch_threads=1", "train.runner.torch_compile_mode=null"]  # eager: compiling each tiny run would cost more than it runs
 PY = sys.executable
 SUITE = """
 name: s2s_tiny

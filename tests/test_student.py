@@ -36,7 +36,7 @@ def logs(tmp_path_factory):
     d = tmp_path_factory.mktemp("student_logs")
     env = dict(os.environ, TWIST_LMO_LOGS=str(d))
     cmd = [sys.executable, "-m", "twist_lmo.train", "tinyteacher", "cpu", "env.num_envs=8", "env.threads=1", "train.torch_threads=1",
-           "train.max_iterations=1", "train.eval_interval=0", "--fresh"]
+           "train.runner.torch_compile_mode=null", "train.max_iterations=1", "train.eval_interval=0", "--fresh"]
     out = subprocess.run(cmd, cwd=PROJECT_ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     saved = runs.LOGS_DIR

@@ -18,7 +18,7 @@ from twist_lmo.mdp import observations as O
 from twist_lmo.runs import LOGS_DIR, RunError, checkpoints, load_checkpoint, run_dir
 
 TINY = ["env.num_envs=8", "env.threads=1", "train.eval_interval=0", "train.runner.num_steps_per_env=8",
-        "train.runner.save_interval=1", "train.torch_threads=1"]
+        "train.runner.save_interval=1", "train.torch_threads=1", "train.runner.torch_compile_mode=null"]  # eager: compiling each tiny run would cost more than it runs
 
 SHORT_SUITE = """
 name: tiny
@@ -47,6 +47,18 @@ def test_a_resumed_run_starts_its_robots_at_random_points_of_their_episodes():
     runner.learn_until_done(1)
     steps = cfg["train"]["runner"]["num_steps_per_env"]
     assert env.episode_length_buf.max() > steps, env.episode_length_buf  # at most `steps` when all start at 0
+
+
+def test_a_compiled_run_saves_plain_modules_and_resumes():
+    """The default teacher compiles its networks (cfg/teacher.yaml): checkpoints hold the plain modules, which an
+    eager run, the evaluation and the export load."""
+    compiled = [o for o in TINY if not o.startswith("train.runner.torch_compile_mode")]
+    assert train.main(["tiny_compiled", "cpu", *compiled, "train.max_iterations=1", "--fresh"]) == 0
+    d = run_dir("tiny_compiled")
+    ck = load_checkpoint(checkpoints(d)[0])
+    assert not any("_orig_mod" in k for k in [*ck["actor_state_dict"], *ck["critic_state_dict"]])
+    assert train.main(["tiny_compiled", "cpu", "train.max_iterations=2", "train.runner.torch_compile_mode=null"]) == 0
+    assert max(checkpoints(d)) == 1
 
 
 def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
