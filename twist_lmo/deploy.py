@@ -67,10 +67,10 @@ TERM_KEYS = ("name", "size", "scale", "noise", "clip")
 FILE_KEYS = ("sha256", "bytes")
 LAYOUT_KEYS = ("name", "offset", "shape", "meaning")
 
+ODOMETRY_TERMS = ("odometry_position_error", "odometry_lin_vel", "odometry_stance_vel")  # what LmoController needs foot_rel= for
 # The policy-frame terms LmoController can build from one tick of measurements.
 CONTROLLER_TERMS = ("command", "reference", "heading_error", "gait_clock", "base_ang_vel", "projected_gravity", "joint_pos_rel", "joint_vel",
-                    "last_action", "odometry_position_error", "odometry_lin_vel", "odometry_stance_vel")
-ODOMETRY_TERMS = ("odometry_position_error", "odometry_lin_vel", "odometry_stance_vel")  # what LmoController needs foot_rel= for
+                    "last_action", *ODOMETRY_TERMS)
 
 
 class DeployError(ValueError):
