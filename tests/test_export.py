@@ -17,9 +17,8 @@ from twist_lmo.deploy import DeployError, ExportedPolicyAdapter, LmoController, 
 from twist_lmo.env import LmoEnv
 from twist_lmo.policy import load_actor
 from twist_lmo.runs import run_dir
+from tiny_runs import ONE_ITERATION as TINY
 
-TINY = ["env.num_envs=8", "env.threads=1", "train.eval_interval=0", "train.runner.num_steps_per_env=8",
-        "train.max_iterations=1", "train.torch_threads=1", "train.runner.torch_compile_mode=null"]  # eager: compiling each tiny run would cost more than it runs
 STUDENT = ["train.runner.obs_groups.actor=[policy]"]
 RNN = ["train.runner.actor.class_name=RNNModel", "train.runner.actor.rnn_hidden_dim=16", "train.runner.algorithm.symmetry_cfg=null"]
 KINDS = {

@@ -6,9 +6,7 @@ from rsl_rl.extensions import Symmetry
 from twist_lmo import train
 from twist_lmo.config import load_config
 from twist_lmo.ppo import LmoPPO, SymmetryFromPass
-
-TINY = ["env.num_envs=8", "env.threads=1", "train.eval_interval=0", "train.runner.num_steps_per_env=8",
-        "train.torch_threads=1", "train.max_iterations=1", "train.runner.torch_compile_mode=null"]  # eager: compiling each tiny run would cost more than it runs
+from tiny_runs import ONE_ITERATION as TINY
 
 
 def test_mirror_loss_from_the_pass_equals_rsl_rls_own():

@@ -22,8 +22,8 @@ from twist_lmo.estimator import ESTIMATE_TARGET, VelocityEstimatorMLP, target_co
 from twist_lmo.policy import load_actor
 from twist_lmo.student import StudentVecEnv, TeacherPolicyView, load_teacher, main, teacher_ref
 from twist_lmo.student_algos import AggregatedDataset, Schedule, failure_flags
+from tiny_runs import ONE_ITERATION, TINY_RUN
 
-TINY = ["env.num_envs=8", "env.threads=1", "train.torch_threads=1", "train.eval_interval=0"]
 STAND_SUITE = "name: lmo_basic\nscenarios:\n  - name: stand\n    segments:\n      - {primitive: stabilize, duration_s: 0.3}\n    pass: {position_error_m: 0.15}\n"
 TABLE3_SUITE = (
     "name: wbvla_table3\nscenarios:\n  - name: forward\n    segments:\n      - {u: [1, 0, 0, stand], duration_s: 0.3}\n"
@@ -35,8 +35,7 @@ TABLE3_SUITE = (
 def logs(tmp_path_factory):
     d = tmp_path_factory.mktemp("student_logs")
     env = dict(os.environ, TWIST_LMO_LOGS=str(d))
-    cmd = [sys.executable, "-m", "twist_lmo.train", "tinyteacher", "cpu", "env.num_envs=8", "env.threads=1", "train.torch_threads=1",
-           "train.runner.torch_compile_mode=null", "train.max_iterations=1", "train.eval_interval=0", "--fresh"]
+    cmd = [sys.executable, "-m", "twist_lmo.train", "tinyteacher", "cpu", *ONE_ITERATION, "--fresh"]
     out = subprocess.run(cmd, cwd=PROJECT_ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     saved = runs.LOGS_DIR
@@ -53,7 +52,7 @@ def student_csv(d) -> list[dict]:
 
 
 def run_student(expid: str, *overrides: str, teacher: str = "tinyteacher", fresh: bool = True) -> int:
-    return main([expid, teacher, "cpu", *TINY, *overrides] + (["--fresh"] if fresh else []))
+    return main([expid, teacher, "cpu", *TINY_RUN, *overrides] + (["--fresh"] if fresh else []))
 
 
 # ----------------------------------------------------------------------------------------------------------------

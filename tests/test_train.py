@@ -16,9 +16,9 @@ from twist_lmo import eval as evaluation
 from twist_lmo import probe, train
 from twist_lmo.mdp import observations as O
 from twist_lmo.runs import LOGS_DIR, RunError, checkpoints, load_checkpoint, run_dir
+from tiny_runs import TINY_TEACHER
 
-TINY = ["env.num_envs=8", "env.threads=1", "train.eval_interval=0", "train.runner.num_steps_per_env=8",
-        "train.runner.save_interval=1", "train.torch_threads=1", "train.runner.torch_compile_mode=null"]  # eager: compiling each tiny run would cost more than it runs
+TINY = [*TINY_TEACHER, "train.runner.save_interval=1"]
 
 SHORT_SUITE = """
 name: tiny
