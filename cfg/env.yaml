@@ -42,8 +42,8 @@ env:
       segment_s: [1.5, 5.0]
       stand_p: 0.15
       squat_p: 0.15
-      squat_bottom_p: 0.5           # share of squat segments at the bottom height: t27 squats 9/10 within 0.03 m, t26
-                                    #   (uniform heights) 0/10, 0.035-0.05 m high (docs/teacher.md, session 16)
+      squat_bottom_p: 0.5           # share of squat segments at the bottom height: t27 with it passed 33 of 40 squats
+                                    #   at four checkpoints, t26 (uniform heights) 0 of 40 (docs/teacher.md, session 16)
       move_p: 0.7
       single_axis_p: 0.7
       move_squat_p: 0.25
