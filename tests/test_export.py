@@ -87,7 +87,7 @@ def test_parity_for_each_policy_kind(exports, kind):
     assert layout == {"teacher_mlp": ["started"], "student_history": ["started", "history"], "student_odometry": ["started", "history"],
                       "student_gru": ["started", "rnn_h"], "student_estimator": ["started"], "teacher_lstm": ["started", "rnn_h", "rnn_c"]}[kind]
     names = [t["name"] for t in meta["observation"]["terms"]]
-    odometry_terms = {"odometry_position_error", "odometry_lin_vel", "odometry_stance_vel"}
+    odometry_terms = set(deploy.ODOMETRY_TERMS)
     assert odometry_terms & set(names) == (odometry_terms if kind == "student_odometry" else set())
     assert ("privileged" in meta["observation"]["groups"]) == kind.startswith("teacher")
     assert meta["model"]["rnn_type"] == {"student_gru": "gru", "teacher_lstm": "lstm"}.get(kind)

@@ -5,6 +5,7 @@ import torch
 from tensordict import TensorDict
 
 from twist_lmo.config import load_config
+from twist_lmo.deploy import ODOMETRY_TERMS
 from twist_lmo.env import LmoEnv
 from twist_lmo.mdp.symmetry import mirror_augment
 from twist_lmo.vecenv import RslVecEnv
@@ -14,7 +15,7 @@ def test_mirror_is_an_involution_and_matches_the_simulated_mirror_world():
     overrides = ["env.threads=1", "env.observation_noise=false", "env.push.enabled=false", "env.init_joint_noise=0"]
     overrides += [f"env.randomization.{k}.enabled=false" for k in
                   ("friction", "link_masses", "torso_com", "payloads", "pd_gains", "action_delay", "sensor_lag")]
-    overrides += [f"env.observations.policy.{k}={{}}" for k in ("odometry_position_error", "odometry_lin_vel", "odometry_stance_vel")]
+    overrides += [f"env.observations.policy.{k}={{}}" for k in ODOMETRY_TERMS]
     vec = RslVecEnv(LmoEnv(load_config("env", overrides), num_envs=2))
     env = vec.env
     env.commands.set_external(np.arange(2), np.array([[1.0, 1.0, 1.0, 0.75], [1.0, -1.0, -1.0, 0.75]]))
