@@ -76,3 +76,38 @@ def test_odometry_drift_is_the_final_gap_between_the_odometry_and_the_base(tmp_p
     m, ticks = play([3e-4, -4e-4])
     assert ticks == 300 and abs(m["odometry_drift_m"] - 300 * 5e-4) < 1e-9  # the final gap, not the path's
     assert np.isnan(play(None)[0]["odometry_drift_m"])  # a sim2sim planner does not see the controller's odometry
+
+
+STOP_THEN_MOVE = """
+name: overshoot
+scenarios:
+  - name: forward_then_turn_then_forward
+    segments:
+      - {primitive: approach, until: {distance_m: 1.0}, timeout_s: 10}
+      - {primitive: turn_to_target, sign: 1, until: {heading_deg: 90}, timeout_s: 10}
+      - {primitive: stabilize, duration_s: 1}
+      - {primitive: approach, duration_s: 1}
+"""
+
+
+def test_overshoot_is_watched_after_the_stop_until_the_axis_moves_again(tmp_path):
+    """The robot runs 0.1 m past the forward goal while the turn segment plays, turns 0.2 rad past 90 degrees, and
+    then walks on under the final timed forward segment: only the passes of the stopped goals count."""
+    path = tmp_path / "overshoot.yaml"
+    path.write_text(STOP_THEN_MOVE)
+    spec = command_spec(load_config("teacher"))
+    p = ScenarioPlayer(load_suite(path, spec).scenarios[0], spec, np.zeros(2), 0.0)
+    x, yaw = 0.0, 0.0
+    while not p.done:
+        u = p.command().u
+        if p.seg_index == 0 or x < 1.1:
+            x += 0.01
+        if p.seg_index == 1 or (yaw > 0 and yaw < np.pi / 2 + 0.2):
+            yaw = min(yaw + 0.01, np.pi / 2 + 0.2)
+        if p.seg_index == 3:
+            x += 0.01 * u[0]  # walks on: the forward goal is no longer watched
+        p.observe(RobotSample(np.array([x, 0.0]), yaw, 0.0, 0.0, spec.stand_height, np.zeros(2), np.zeros(3), 0, False))
+    m = p.metrics()
+    assert x > 1.3  # it did walk on in the last segment
+    assert abs(m["overshoot_m"] - 0.1) < 0.011
+    assert abs(m["overshoot_rad"] - 0.2) < 0.011

@@ -73,6 +73,9 @@ class ScenarioPlayer:
         self.samples: list[tuple] = []
         self.overshoot_m = 0.0
         self.overshoot_rad = 0.0
+        # stopped conditional goals still watched for overshoot: "distance" -> (target_xy, direction),
+        # "heading" -> (target_yaw, turn sign); each until a later segment moves on its axes again
+        self._overshoot_watch: dict[str, tuple] = {}
         self.height_errors: list[float] = []
         self._height_window: list[float] = []
         self.last_stop_t: float | None = None
@@ -92,6 +95,10 @@ class ScenarioPlayer:
         self.stop_sent = False
         self._height_window = []
         self.u = seg.u.copy()
+        if np.any(seg.u[:2]):
+            self._overshoot_watch.pop("distance", None)
+        if seg.u[2]:
+            self._overshoot_watch.pop("heading", None)
         if seg.conditional:
             c, s = np.cos(self.goal_yaw), np.sin(self.goal_yaw)
             if seg.until_distance_m is not None:
@@ -193,6 +200,7 @@ class ScenarioPlayer:
             self._height_window.append(abs(r.height - float(self.u[3])))
         if seg.conditional:
             self._conditional_tick(seg, r)
+        self._watch_overshoot(r)
         if self.fell:
             self.done = True
             return
@@ -201,18 +209,28 @@ class ScenarioPlayer:
     def _conditional_tick(self, seg, r: RobotSample) -> None:
         if seg.until_distance_m is not None:
             remaining = float(np.dot(self.target_xy - r.xy, self.direction))
-            if self.stop_sent:
-                self.overshoot_m = max(self.overshoot_m, -remaining)
         else:
             remaining = float(wrap_angle(self.turn_sign * (self.target_yaw - r.yaw)))
-            if self.stop_sent:
-                self.overshoot_rad = max(self.overshoot_rad, -remaining)
         if not self.stop_sent and (remaining <= self._braking(self.axis) or self.seg_t >= seg.timeout_s):
             self.timed_out |= self.seg_t >= seg.timeout_s
             self.u = np.array([0.0, 0.0, 0.0, self.u[3]])
             self.stop_sent = True
             self.goal_locked = True
             self.last_stop_t = self.t
+            if seg.until_distance_m is not None:
+                self._overshoot_watch["distance"] = (self.target_xy.copy(), self.direction.copy())
+            else:
+                self._overshoot_watch["heading"] = (self.target_yaw, self.turn_sign)
+
+    def _watch_overshoot(self, r: RobotSample) -> None:
+        """How far the robot has passed a stopped goal: from the stop on, through the following segments, until a
+        segment moves on that goal's axes again (so a turn after a sidestep still holds the sidestep's goal)."""
+        if "distance" in self._overshoot_watch:
+            target, direction = self._overshoot_watch["distance"]
+            self.overshoot_m = max(self.overshoot_m, float(np.dot(r.xy - target, direction)))
+        if "heading" in self._overshoot_watch:
+            target, sign = self._overshoot_watch["heading"]
+            self.overshoot_rad = max(self.overshoot_rad, float(wrap_angle(sign * (r.yaw - target))))
 
     # --- score --------------------------------------------------------------------------------------------
     def metrics(self) -> dict:
