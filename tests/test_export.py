@@ -14,6 +14,7 @@ from twist_lmo import deploy, export, odometry, train
 from twist_lmo import eval as evaluation
 from twist_lmo.config import PROJECT_ROOT, ConfigError
 from twist_lmo.deploy import DeployError, ExportedPolicyAdapter, LmoController, load_policy
+from twist_lmo.deploy_bench import bench_policy, format_result
 from twist_lmo.env import LmoEnv
 from twist_lmo.policy import load_actor
 from twist_lmo.runs import run_dir
@@ -424,3 +425,12 @@ def test_export_cli_and_script_refuse_bad_input(capsys):
     assert "no run 'no_such_run'" in capsys.readouterr().err
     out = subprocess.run(["bash", str(PROJECT_ROOT / "to_jit.sh")], capture_output=True, text=True, timeout=30)
     assert out.returncode == 2 and "usage: bash to_jit.sh <expid>" in out.stderr
+
+
+@pytest.mark.parametrize("kind", list(KINDS))
+def test_latency_bench_runs_every_policy_kind(exports, kind):
+    """``python -m twist_lmo.bench policy`` on each kind (it crashed on odometry students, which need foot_rel)."""
+    r = bench_policy(exports[kind][0], calls=20, warmup=2)
+    for key in ("onnx_step", "onnx_session_run", "torchscript_step", "controller_tick"):
+        assert r[key]["calls"] >= 10 and r[key]["median_ms"] > 0
+    assert "controller_tick" in format_result(r)

@@ -8,7 +8,7 @@ Times, call by call (perf_counter_ns), after a warm-up:
 - ``onnx_session_run``: the bare ``session.run`` with prepared inputs (the floor);
 - ``torchscript_step``: the same step through the TorchScript file (torch intra-op threads 1, inference mode);
 - ``controller_tick``: ``LmoController.step`` on onnxruntime: frame building (reference shaping, gait clock, joint
-  offsets, last action), command validation and the step.
+  offsets, last action, the leg odometry where the policy observes it), command validation and the step.
 
 Targets (issue 5): ONNX Runtime step median <= 0.1 ms, p99 <= 0.5 ms.
 """
@@ -26,6 +26,9 @@ from twist_lmo.deploy import LmoController, load_policy
 
 ORT_MEDIAN_MS = 0.1
 ORT_P99_MS = 0.5
+# each sole minus the pelvis (world axes, m) of a robot standing at the default pose: what the leg odometry of a
+# policy that observes it (deploy.ODOMETRY_TERMS) is fed in the controller tick
+STANDING_FOOT_REL = np.array([[0.0, 0.12, -0.75], [0.0, -0.12, -0.75]])
 
 
 def _stats(samples_ns: np.ndarray) -> dict:
@@ -107,7 +110,10 @@ def bench_policy(exported_dir: str | Path, calls: int = 5000, warmup: int = 500)
     u = np.array([1.0, 0.0, 0.0, meta["commands"]["height_range"][1]])
     gyro, grav = np.zeros(3), np.array([0.0, 0.0, -1.0])
     q, qd = np.asarray(meta["robot"]["default_joint_pos"]), np.zeros(nj)
-    result["controller_tick"] = _time(lambda: ctl.step(u, gyro, grav, q, qd, None if priv is None else priv[0], yaw=0.0), calls // 2, warmup)
+    foot_rel = STANDING_FOOT_REL if ctl.needs_odometry else None
+    result["controller_tick"] = _time(
+        lambda: ctl.step(u, gyro, grav, q, qd, None if priv is None else priv[0], yaw=0.0, foot_rel=foot_rel), calls // 2, warmup
+    )
 
     o = result["onnx_step"]
     result["targets"] = {"onnx_median_ms": ORT_MEDIAN_MS, "onnx_p99_ms": ORT_P99_MS}
