@@ -26,9 +26,9 @@ from twist_lmo.deploy import LmoController, load_policy
 
 ORT_MEDIAN_MS = 0.1
 ORT_P99_MS = 0.5
-# each sole minus the pelvis (world axes, m) of a robot standing at the default pose: what the leg odometry of a
-# policy that observes it (deploy.ODOMETRY_TERMS) is fed in the controller tick
-STANDING_FOOT_REL = np.array([[0.0, 0.12, -0.75], [0.0, -0.12, -0.75]])
+# each sole minus the pelvis (world axes, m) of assets/g1_23dof.xml at its stand keyframe (the sim world's foot_rel
+# after a reset): what the leg odometry of a policy that observes it (deploy.ODOMETRY_TERMS) is fed in the controller tick
+STANDING_FOOT_REL = np.array([[0.014, 0.118, -0.786], [0.014, -0.118, -0.786]])
 
 
 def _stats(samples_ns: np.ndarray) -> dict:
