@@ -76,7 +76,8 @@ env:
     track_lin_vel_xy_exp: {weight: 2.0, sigma: 0.5}
     track_ang_vel_z_exp: {weight: 1.5, sigma: 0.5}
     # a fine velocity kernel (session 17, t28): σ 0.5 barely sees t27's 0.08 m/s forward lag or its 0.04 m/s drift
-    #   while sidestepping; with it lmo_basic 113 of 210 runs at 500/600/725 iterations against t27's 80 (500/600/700) (docs/teacher.md)
+    #   while sidestepping; with it lmo_basic 113 of 210 runs at 500/600/725 iterations against t27's 80 at
+    #   500/600/700 (docs/teacher.md)
     track_lin_vel_xy_fine: {term: track_lin_vel_xy_exp, weight: 1.0, sigma: 0.15}
     track_height_exp: {weight: 1.5, sigma: 0.06}
     track_heading_exp: {weight: 1.0, sigma: 0.3}

@@ -28,6 +28,15 @@ def wrap_angle(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
+def past_goal(goal: tuple, xy: np.ndarray, yaw: float) -> float:
+    """How far the robot is past a conditional goal, negative before it: ("distance", target_xy, unit direction) in m
+    along the direction, or ("heading", target_yaw, turn sign) in rad along the turn."""
+    kind, target, direction = goal
+    if kind == "distance":
+        return float(np.dot(xy - target, direction))
+    return float(wrap_angle(direction * (yaw - target)))
+
+
 @dataclass
 class RobotSample:
     """What the player needs of the robot after a tick (world frame)."""
@@ -73,8 +82,8 @@ class ScenarioPlayer:
         self.samples: list[tuple] = []
         self.overshoot_m = 0.0
         self.overshoot_rad = 0.0
-        # stopped conditional goals still watched for overshoot: "distance" -> (target_xy, direction),
-        # "heading" -> (target_yaw, turn sign); each until a later segment moves on its axes again
+        # stopped conditional goals (past_goal's tuples) still watched for overshoot, by kind ("distance",
+        # "heading"), each until a later segment moves on its axes again
         self._overshoot_watch: dict[str, tuple] = {}
         self.height_errors: list[float] = []
         self._height_window: list[float] = []
@@ -105,12 +114,12 @@ class ScenarioPlayer:
                 axis = 0 if seg.u[0] != 0 else 1
                 local = np.zeros(2)
                 local[axis] = np.sign(seg.u[axis])
-                self.direction = np.array([c * local[0] - s * local[1], s * local[0] + c * local[1]])
-                self.target_xy = self.goal_xy + self.direction * seg.until_distance_m
+                direction = np.array([c * local[0] - s * local[1], s * local[0] + c * local[1]])
+                self.conditional_goal = ("distance", self.goal_xy + direction * seg.until_distance_m, direction)
                 self.axis = axis
             else:
-                self.turn_sign = float(np.sign(seg.u[2]))
-                self.target_yaw = self.goal_yaw + self.turn_sign * seg.until_heading_rad
+                sign = float(np.sign(seg.u[2]))
+                self.conditional_goal = ("heading", self.goal_yaw + sign * seg.until_heading_rad, sign)
                 self.axis = 2
 
     def _braking(self, axis: int) -> float:
@@ -130,10 +139,11 @@ class ScenarioPlayer:
             return
         if seg.conditional:
             # the goal moves by exactly the requested amount once the stop is sent
-            if seg.until_distance_m is not None:
-                self.goal_xy = self.target_xy.copy()
+            kind, target, _ = self.conditional_goal
+            if kind == "distance":
+                self.goal_xy = target.copy()
             else:
-                self.goal_yaw = self.target_yaw
+                self.goal_yaw = target
         if self.seg_index + 1 >= len(self.scenario.segments):
             self.done = True
             return
@@ -207,30 +217,22 @@ class ScenarioPlayer:
         self._advance_segment()
 
     def _conditional_tick(self, seg, r: RobotSample) -> None:
-        if seg.until_distance_m is not None:
-            remaining = float(np.dot(self.target_xy - r.xy, self.direction))
-        else:
-            remaining = float(wrap_angle(self.turn_sign * (self.target_yaw - r.yaw)))
+        remaining = -past_goal(self.conditional_goal, r.xy, r.yaw)
         if not self.stop_sent and (remaining <= self._braking(self.axis) or self.seg_t >= seg.timeout_s):
             self.timed_out |= self.seg_t >= seg.timeout_s
             self.u = np.array([0.0, 0.0, 0.0, self.u[3]])
             self.stop_sent = True
             self.goal_locked = True
             self.last_stop_t = self.t
-            if seg.until_distance_m is not None:
-                self._overshoot_watch["distance"] = (self.target_xy.copy(), self.direction.copy())
-            else:
-                self._overshoot_watch["heading"] = (self.target_yaw, self.turn_sign)
+            self._overshoot_watch[self.conditional_goal[0]] = self.conditional_goal
 
     def _watch_overshoot(self, r: RobotSample) -> None:
         """How far the robot has passed a stopped goal: from the stop on, through the following segments, until a
         segment moves on that goal's axes again (so a turn after a sidestep still holds the sidestep's goal)."""
         if "distance" in self._overshoot_watch:
-            target, direction = self._overshoot_watch["distance"]
-            self.overshoot_m = max(self.overshoot_m, float(np.dot(r.xy - target, direction)))
+            self.overshoot_m = max(self.overshoot_m, past_goal(self._overshoot_watch["distance"], r.xy, r.yaw))
         if "heading" in self._overshoot_watch:
-            target, sign = self._overshoot_watch["heading"]
-            self.overshoot_rad = max(self.overshoot_rad, float(wrap_angle(sign * (r.yaw - target))))
+            self.overshoot_rad = max(self.overshoot_rad, past_goal(self._overshoot_watch["heading"], r.xy, r.yaw))
 
     # --- score --------------------------------------------------------------------------------------------
     def metrics(self) -> dict:
