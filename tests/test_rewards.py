@@ -57,6 +57,18 @@ def test_tracking_is_one_when_perfect_and_lower_with_error(base_state):
         assert np.all(R.TERMS[name](off) < 0.9), name
 
 
+def test_cross_track_position_ignores_the_lag_along_the_reference_and_not_the_drift_across(base_state):
+    s, _ = base_state
+    sideways = np.array([[0.0, 0.3, 0.0, 0.7]] * 4)  # stepping left at 0.3 m/s
+    lag = crafted(s, reference=sideways, position_error=np.array([[0.0, 0.2]] * 4))
+    drift = crafted(s, reference=sideways, position_error=np.array([[-0.2, 0.2]] * 4))
+    assert np.allclose(R.track_position_cross_exp(lag), 1.0)
+    assert np.allclose(R.track_position_cross_exp(drift), np.exp(-(0.2 / 0.3) ** 2))
+    assert np.all(R.track_position_exp(lag) < 0.7)  # the full-error kernel pays for the lag as well
+    at_rest = crafted(s, reference=np.array([[0.0, 0.0, 0.5, 0.7]] * 4), position_error=np.array([[0.1, -0.2]] * 4))
+    assert np.allclose(R.track_position_cross_exp(at_rest), R.track_position_exp(at_rest))
+
+
 def test_penalties_grow_with_the_fault(base_state):
     s, _ = base_state
     tilted = crafted(s, projected_gravity=np.array([[0.3, 0.0, -0.95]] * 4))

@@ -57,6 +57,16 @@ def track_position_exp(s: State, sigma: float = 0.3) -> np.ndarray:
     return np.exp(-np.sum(s.position_error**2, axis=1) / sigma**2)
 
 
+@term
+def track_position_cross_exp(s: State, sigma: float = 0.3) -> np.ndarray:
+    """Stay on the line the reference walks: the position error across the reference velocity (all of it while the
+    reference is at rest). In the full-error kernel a walk's lag along its line shrinks the pull against a drift
+    sideways; here the lag does not count, so holding the line can be paid without paying for catching up."""
+    v = s.reference[:, :2]
+    along = np.sum(s.position_error * v, axis=1, keepdims=True) / np.maximum(np.sum(v**2, axis=1, keepdims=True), 1e-6) * v
+    return np.exp(-np.sum((s.position_error - along) ** 2, axis=1) / sigma**2)
+
+
 # --- base stability -----------------------------------------------------------------------------------------
 @term
 def lin_vel_z_l2(s: State) -> np.ndarray:
