@@ -111,3 +111,31 @@ def test_overshoot_is_watched_after_the_stop_until_the_axis_moves_again(tmp_path
     assert x > 1.3  # it did walk on in the last segment
     assert abs(m["overshoot_m"] - 0.1) < 0.011
     assert abs(m["overshoot_rad"] - 0.2) < 0.011
+
+
+TURN_THEN_STAND = """
+name: drift
+scenarios:
+  - name: turn_then_stand
+    segments:
+      - {primitive: turn_to_target, sign: 1, until: {heading_deg: 90}, timeout_s: 10}
+      - {primitive: stabilize, duration_s: 1}
+"""
+
+
+def test_the_final_position_error_splits_along_and_across_the_goal_heading(tmp_path):
+    """Facing +y after the turn, the robot ends 0.1 m along +x and 0.2 m along -y of its spot: 0.2 m short of it
+    along the goal's heading (+y) and 0.1 m off to its right (-x is the goal frame's left)."""
+    path = tmp_path / "drift.yaml"
+    path.write_text(TURN_THEN_STAND)
+    spec = command_spec(load_config("teacher"))
+    p = ScenarioPlayer(load_suite(path, spec).scenarios[0], spec, np.zeros(2), 0.0)
+    yaw = 0.0
+    while not p.done:
+        p.command()
+        yaw = min(yaw + 0.01, np.pi / 2)
+        p.observe(RobotSample(np.array([0.1, -0.2]), yaw, 0.0, 0.0, spec.stand_height, np.zeros(2), np.zeros(3), 0, False))
+    m = p.metrics()
+    assert abs(p.goal_yaw - np.pi / 2) < 1e-9
+    assert abs(m["position_error_forward_m"] - 0.2) < 1e-9 and abs(m["position_error_left_m"] - 0.1) < 1e-9
+    assert abs(np.hypot(m["position_error_forward_m"], m["position_error_left_m"]) - m["position_error_m"]) < 1e-9

@@ -115,7 +115,7 @@ def robot_sample(s, i: int, fell: bool) -> RobotSample:
     )
 
 
-SHOWN = ("position_error_m", "heading_error_rad", "overshoot_m", "extra_touchdowns", "settle_time_s", "height_error_m", "com_sway_rms_m", "torso_ang_vel_rms",
+SHOWN = ("position_error_m", "position_error_forward_m", "position_error_left_m", "heading_error_rad", "overshoot_m", "extra_touchdowns", "settle_time_s", "height_error_m", "com_sway_rms_m", "torso_ang_vel_rms",
          "odometry_drift_m")
 
 

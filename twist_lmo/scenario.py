@@ -243,6 +243,7 @@ class ScenarioPlayer:
             "timed_out": bool(self.timed_out),
             "completed": bool(self.done and not self.fell),
             "position_error_m": float(np.hypot(x[-1] - self.goal_xy[0], y[-1] - self.goal_xy[1])),
+            **self._position_error_in_goal_frame(x[-1], y[-1]),
             "heading_error_rad": float(abs(wrap_angle(yaw[-1] - self.goal_yaw))),
             "overshoot_m": float(self.overshoot_m),
             "overshoot_rad": float(self.overshoot_rad),
@@ -264,6 +265,13 @@ class ScenarioPlayer:
         else:
             m["settle_time_s"] = 0.0
         return m
+
+    def _position_error_in_goal_frame(self, x: float, y: float) -> dict:
+        """The final position error split along the goal's heading and across it (unsigned): which part of a stop
+        error is the commanded axis's (short or past the goal) and which a drift on an axis nothing commanded."""
+        dx, dy = x - self.goal_xy[0], y - self.goal_xy[1]
+        c, s = np.cos(self.goal_yaw), np.sin(self.goal_yaw)
+        return {"position_error_forward_m": float(abs(c * dx + s * dy)), "position_error_left_m": float(abs(c * dy - s * dx))}
 
     def passed(self, m: dict) -> tuple[bool, list[str]]:
         failures = []

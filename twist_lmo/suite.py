@@ -21,6 +21,8 @@ from twist_lmo.upper_body import CLIP_NAMES
 
 METRICS = (
     "position_error_m",
+    "position_error_forward_m",
+    "position_error_left_m",
     "heading_error_rad",
     "overshoot_m",
     "overshoot_rad",
