@@ -85,6 +85,10 @@ env:
     # fine kernels beside the coarse ones (session 7, t16): stop errors 0.045-0.055 m where t12 stopped 0.065-0.10 off
     track_heading_fine: {term: track_heading_exp, weight: 1.0, sigma: 0.1}
     track_position_fine: {term: track_position_exp, weight: 1.0, sigma: 0.1}
+    # the position error across the reference velocity (session 18, t31): holding the line is paid without paying
+    #   for the lag along it (t29's weight 2.5 on the full kernel held turns and places but fell on every forward
+    #   walk); lmo_basic 56 of 70 runs at 60 min, t28 33 (docs/teacher.md)
+    track_position_cross: {term: track_position_cross_exp, weight: 1.5, sigma: 0.3}
     # session 8, t18: lmo_basic 21/21 (t16 17/21): the CoM over the feet while standing, and a fine height kernel
     track_height_fine: {term: track_height_exp, weight: 1.0, sigma: 0.03}
     lin_vel_z_l2: {weight: -1.0}
