@@ -16,16 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twist_lmo.commands import CommandSpec, shape_reference
+from twist_lmo.commands import CommandSpec, rotate_planar, shape_reference, wrap_angle
 from twist_lmo.suite import Scenario
 from twist_lmo.upper_body import CLIP_DURATIONS, CLIP_NAMES, clip_pose, interpolate_clips
 
 SETTLE_SPEED = 0.05  # m/s and rad/s below which the robot counts as still
 PUSH_DURATION_S = 0.2
-
-
-def wrap_angle(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
 def past_goal(goal: tuple, xy: np.ndarray, yaw: float) -> float:
@@ -109,12 +105,11 @@ class ScenarioPlayer:
         if seg.u[2]:
             self._overshoot_watch.pop("heading", None)
         if seg.conditional:
-            c, s = np.cos(self.goal_yaw), np.sin(self.goal_yaw)
             if seg.until_distance_m is not None:
                 axis = 0 if seg.u[0] != 0 else 1
-                local = np.zeros(2)
-                local[axis] = np.sign(seg.u[axis])
-                direction = np.array([c * local[0] - s * local[1], s * local[0] + c * local[1]])
+                local = np.zeros((1, 2))
+                local[0, axis] = np.sign(seg.u[axis])
+                direction = rotate_planar(local, np.array([self.goal_yaw]))[0]
                 self.conditional_goal = ("distance", self.goal_xy + direction * seg.until_distance_m, direction)
                 self.axis = axis
             else:
@@ -192,9 +187,7 @@ class ScenarioPlayer:
         self.ref = shape_reference(self.ref, self.u[None], self.spec)
         if not seg.conditional and not self.goal_locked:
             self.goal_yaw += float(self.ref[0, 2]) * self.dt
-            c, s = np.cos(self.goal_yaw), np.sin(self.goal_yaw)
-            vx, vy = float(self.ref[0, 0]), float(self.ref[0, 1])
-            self.goal_xy = self.goal_xy + np.array([c * vx - s * vy, s * vx + c * vy]) * self.dt
+            self.goal_xy = self.goal_xy + rotate_planar(self.ref[:, :2], np.array([self.goal_yaw]))[0] * self.dt
         # a stop's deceleration is part of the conditional target: the goal stays put until the reference rests
         if self.goal_locked and np.all(self.ref[0, :3] == 0):
             self.goal_locked = False
@@ -238,12 +231,17 @@ class ScenarioPlayer:
     def metrics(self) -> dict:
         a = np.array(self.samples, float) if self.samples else np.zeros((1, 15))
         t, x, y, yaw, speed, yaw_rate, height, cx, cy, wnorm, touch, at_rest, still, ox, oy = a.T
+        error = np.array([x[-1], y[-1]]) - self.goal_xy  # final position minus the goal, world frame
+        error_in_goal_frame = rotate_planar(error[None], np.array([-self.goal_yaw]))[0]
         m = {
             "fell": bool(self.fell),
             "timed_out": bool(self.timed_out),
             "completed": bool(self.done and not self.fell),
-            "position_error_m": float(np.hypot(x[-1] - self.goal_xy[0], y[-1] - self.goal_xy[1])),
-            **self._position_error_in_goal_frame(x[-1], y[-1]),
+            "position_error_m": float(np.hypot(*error)),
+            # the same error along the goal's heading and across it (unsigned): which part of a stop error is the
+            # commanded axis's (short or past the goal) and which a drift on an axis nothing commanded
+            "position_error_forward_m": float(abs(error_in_goal_frame[0])),
+            "position_error_left_m": float(abs(error_in_goal_frame[1])),
             "heading_error_rad": float(abs(wrap_angle(yaw[-1] - self.goal_yaw))),
             "overshoot_m": float(self.overshoot_m),
             "overshoot_rad": float(self.overshoot_rad),
@@ -265,13 +263,6 @@ class ScenarioPlayer:
         else:
             m["settle_time_s"] = 0.0
         return m
-
-    def _position_error_in_goal_frame(self, x: float, y: float) -> dict:
-        """The final position error split along the goal's heading and across it (unsigned): which part of a stop
-        error is the commanded axis's (short or past the goal) and which a drift on an axis nothing commanded."""
-        dx, dy = x - self.goal_xy[0], y - self.goal_xy[1]
-        c, s = np.cos(self.goal_yaw), np.sin(self.goal_yaw)
-        return {"position_error_forward_m": float(abs(c * dx + s * dy)), "position_error_left_m": float(abs(c * dy - s * dx))}
 
     def passed(self, m: dict) -> tuple[bool, list[str]]:
         failures = []
