@@ -37,11 +37,7 @@ env:
     max_accel: [0.6, 0.6, 0.8]      # reference rate limits: m/s^2, m/s^2, rad/s^2
     height_range: [0.62, 0.78]      # squat .. stand pelvis height, m
     height_rate: 0.15               # m/s
-    goal_leash:                     # the most the integrated goals lead the robot (commands.position_leash):
-      position: 0.5                 #   m, while the reference walks
-      heading: 0.5                  #   rad
-      position_at_rest: 0.15        #   m, once the reference rests (= position: the full leash at every speed) ...
-      lead_s: 2.0                   #   ... plus what this many seconds of the reference cover, up to position
+    goal_leash: {position: 0.5, heading: 0.5}   # m, rad: the most the integrated goals lead the robot
     sampler:
       segment_s: [1.5, 5.0]
       stand_p: 0.15

@@ -139,35 +139,3 @@ def test_position_goal_follows_the_heading_goal_and_is_leashed(spec):
     for _ in range(500):
         goal, err = advance_position_goal(goal, xy, np.zeros(1), np.array([[0.3, 0.0]]), spec)
     assert np.linalg.norm(err) == pytest.approx(spec.goal_leash[0])
-
-
-def test_position_leash_shrinks_to_the_rest_leash_as_the_reference_stops(spec):
-    from dataclasses import replace
-
-    from twist_lmo.commands import advance_position_goal, position_leash
-
-    resting = replace(spec, goal_leash=(0.5, 0.5), rest_leash=(0.15, 2.0))
-    np.testing.assert_allclose(position_leash(np.array([[0.0, 0.0], [0.1, 0.0], [0.0, 0.3]]), resting)[:, 0], [0.15, 0.35, 0.5])
-    goal, xy = np.zeros((1, 2)), np.zeros((1, 2))
-    for _ in range(500):  # a robot that stays put while the reference walks: the full leash ahead
-        goal, err = advance_position_goal(goal, xy, np.zeros(1), np.array([[0.3, 0.0]]), resting)
-    assert np.linalg.norm(err) == pytest.approx(0.5)
-    goal, err = advance_position_goal(goal, xy, np.zeros(1), np.zeros((1, 2)), resting)  # the reference stops
-    np.testing.assert_allclose(err, [[0.15, 0.0]], atol=1e-12)
-    assert position_leash(np.zeros((1, 2)), replace(spec, rest_leash=None)) == spec.goal_leash[0]  # runs without it
-
-
-def test_goal_leash_config_is_checked_and_saved_with_the_spec():
-    from twist_lmo.config import ConfigError, load_config
-
-    cfg = load_config("teacher")
-    spec = CommandSpec.from_cfg(cfg, 0.02)
-    assert spec.rest_leash == (0.15, 2.0)
-    again = CommandSpec.from_dict(spec.to_dict())  # what an export carries
-    assert (again.goal_leash, again.rest_leash) == (spec.goal_leash, spec.rest_leash)
-    for bad in ({"position": 0.5, "heading": 0.5, "position_at_rest": 0.6, "lead_s": 2.0},
-                {"position": 0.5, "heading": 0.5, "position_at_rest": 0.15},
-                {"position": 0.5, "heading": 0.5, "lead": 2.0}):
-        cfg["env"]["commands"]["goal_leash"] = bad
-        with pytest.raises(ConfigError, match="env.commands.goal_leash"):
-            CommandSpec.from_cfg(cfg, 0.02)

@@ -190,7 +190,7 @@ def test_refuses_missing_and_extra_metadata(copy_of):
 def test_refuses_other_format_version_and_inconsistent_sizes(copy_of):
     d = copy_of()
     _edit_meta(d, lambda m: m.update(format_version=99))
-    with pytest.raises(DeployError, match=r"format_version 99 is not one this version reads \(2, 3, 4, 5\)"):
+    with pytest.raises(DeployError, match=r"format_version 99 is not one this version reads \(2, 3, 4\)"):
         load_policy(d)
     d = copy_of("teacher_mlp")
     _edit_meta(d, lambda m: m["observation"].update(frame_size=76))
@@ -295,9 +295,6 @@ def test_controller_runs_the_odometry_stance_rule_the_export_names(copy_of):
     _edit_meta(d, lambda m: m["control"].update(odometry_stance="sideways"))
     with pytest.raises(DeployError, match=r"control.odometry_stance 'sideways' is not one of \['lower_foot', 'least_motion_at_rest'\]"):
         LmoController.load(d)
-    _edit_meta(d, lambda m: (m["commands"].pop("rest_leash"), m["control"].update(odometry_stance=odometry.STANCE_RULE),
-                             m.update(format_version=4)))  # format 4: the full leash at rest
-    assert LmoController.load(d).spec.rest_leash is None
     _edit_meta(d, lambda m: (m["control"].pop("odometry_stance"), m.update(format_version=3)))
     with pytest.warns(UserWarning, match="format 3 does not record the odometry's stance rule"):
         np.testing.assert_allclose(odometry_after_slide(d), [0.0, 0.0], atol=1e-9)

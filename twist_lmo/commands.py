@@ -12,9 +12,7 @@ after a stop. Deployment runs the same function (it is part of the exported cont
 
 The reference also integrates into a goal: the heading goal (the yaw the robot should face, ``advance_heading_goal``)
 and, in training, the position goal (``advance_position_goal``), each held on a leash around the robot so a lagging
-robot is pulled back toward the commanded motion rather than toward a goal it can never reach. The position leash
-shrinks as the reference slows (``position_leash``): a walking robot is led by the full leash, a stopped one only by
-the rest leash, so a robot that lagged its walk does not walk the lead off after the stop. The heading error is
+robot is pulled back toward the commanded motion rather than toward a goal it can never reach. The heading error is
 deployable (the IMU measures yaw); the position error is privileged.
 """
 
@@ -31,20 +29,6 @@ PRIMITIVES = ("approach", "sidestep_align", "turn_to_target", "squat_place", "st
 SQUAT_MARGIN = 0.02
 
 
-def _rest_leash_from_cfg(leash) -> tuple[float, float] | None:
-    """Validate ``env.commands.goal_leash``; return its (position_at_rest, lead_s), None where it has neither."""
-    def positive(k):
-        return isinstance(leash.get(k), (int, float)) and not isinstance(leash.get(k), bool) and leash[k] > 0
-
-    rest_keys = ("position_at_rest", "lead_s")
-    has_rest = isinstance(leash, dict) and any(k in leash for k in rest_keys)
-    if (not isinstance(leash, dict) or set(leash) - {"position", "heading", *rest_keys} or not (positive("position") and positive("heading"))
-            or (has_rest and not (all(positive(k) for k in rest_keys) and leash["position_at_rest"] <= leash["position"]))):
-        raise ConfigError("config key 'env.commands.goal_leash' must be {position: m > 0, heading: rad > 0}, optionally with "
-                          f"both position_at_rest: m in (0, position] and lead_s: s > 0; got {leash!r}")
-    return (float(leash["position_at_rest"]), float(leash["lead_s"])) if has_rest else None
-
-
 @dataclass(frozen=True)
 class CommandSpec:
     """Value sets, ranges and shaping parameters of the LMO command: one object, saved with every run."""
@@ -55,9 +39,6 @@ class CommandSpec:
     height_rate: float  # m/s
     dt: float  # control period
     goal_leash: tuple[float, float] = (0.5, 0.5)  # (position m, heading rad): the most a goal leads the robot
-    # (position m, lead s): the position leash at rest, and how it grows with the reference speed (position_leash);
-    # None: the full leash at every speed, as runs before session 19 trained
-    rest_leash: tuple[float, float] | None = None
 
     @classmethod
     def from_cfg(cls, cfg: dict, dt: float) -> "CommandSpec":
@@ -71,19 +52,19 @@ class CommandSpec:
         if hi - lo < 1e-3:
             raise ConfigError("config key 'env.commands.height_range' must span a squat below the stand height")
         leash = c.get("goal_leash", {"position": 0.5, "heading": 0.5})  # runs saved before the goals had this default
-        rest = _rest_leash_from_cfg(leash)
+        if not isinstance(leash, dict) or any(not isinstance(leash.get(k), (int, float)) or leash[k] <= 0 for k in ("position", "heading")):
+            raise ConfigError(f"config key 'env.commands.goal_leash' must be {{position: m > 0, heading: rad > 0}}, got {leash!r}")
         return cls(np.array(c["cruise_speed"], float), np.array(c["max_accel"], float), (lo, hi), float(c["height_rate"]), dt,
-                   (float(leash["position"]), float(leash["heading"])), rest)
+                   (float(leash["position"]), float(leash["heading"])))
 
     @classmethod
     def from_dict(cls, d: dict, dt: float | None = None) -> "CommandSpec":
         """What ``to_dict`` wrote (export metadata); ``dt`` where the dict has none. Raises KeyError, TypeError,
         ValueError on a malformed dict."""
-        leash, rest = d.get("goal_leash", [0.5, 0.5]), d.get("rest_leash")
+        leash = d.get("goal_leash", [0.5, 0.5])
         return cls(np.asarray(d["cruise_speed"], float), np.asarray(d["max_accel"], float),
                    (float(d["height_range"][0]), float(d["height_range"][1])), float(d["height_rate"]),
-                   float(d["dt"] if dt is None else d.get("dt", dt)), (float(leash[0]), float(leash[1])),
-                   None if rest is None else (float(rest[0]), float(rest[1])))
+                   float(d["dt"] if dt is None else d.get("dt", dt)), (float(leash[0]), float(leash[1])))
 
     @property
     def stand_height(self) -> float:
@@ -99,7 +80,6 @@ class CommandSpec:
             "dt": self.dt,
             "shaping": "rate_limited_ramp",
             "goal_leash": list(self.goal_leash),
-            "rest_leash": None if self.rest_leash is None else list(self.rest_leash),
         }
 
     def validate(self, u: np.ndarray) -> None:
@@ -151,25 +131,13 @@ def advance_heading_goal(goal: np.ndarray, yaw: np.ndarray, yaw_rate: np.ndarray
     return yaw + error, error
 
 
-def position_leash(velocity: np.ndarray, spec: CommandSpec) -> np.ndarray | float:
-    """How far (m) the position goal may lead the robot at the reference velocity (N,2): the rest leash plus what
-    ``lead_s`` seconds of the reference cover, at most the full leash. Why: a robot that lags its walk is led by the
-    full leash, and without this it walks that lead off after a stop (t31's overshoots, docs/teacher.md session 18);
-    a leash short at every speed instead slows the walk (t33)."""
-    if spec.rest_leash is None:
-        return spec.goal_leash[0]
-    at_rest, lead_s = spec.rest_leash
-    speed = np.sqrt(velocity[:, 0:1] ** 2 + velocity[:, 1:2] ** 2)
-    return np.minimum(spec.goal_leash[0], at_rest + lead_s * speed)
-
-
 def advance_position_goal(goal: np.ndarray, xy: np.ndarray, heading: np.ndarray, velocity: np.ndarray, spec: CommandSpec) -> tuple[np.ndarray, np.ndarray]:
     """One control step of the world position goal (N,2): integrate the reference velocity (N,2, heading frame)
-    turned by the heading goal (N,), then keep the goal within the position leash (``position_leash``) of the robot
-    ``xy``. Returns (goal, error = goal - xy in the world frame)."""
+    turned by the heading goal (N,), then keep the goal within the position leash of the robot ``xy``.
+    Returns (goal, error = goal - xy in the world frame)."""
     error = goal + rotate_planar(velocity, heading) * spec.dt - xy
     norm = np.linalg.norm(error, axis=1, keepdims=True)
-    error *= np.minimum(1.0, position_leash(velocity, spec) / np.maximum(norm, 1e-12))
+    error *= np.minimum(1.0, spec.goal_leash[0] / np.maximum(norm, 1e-12))
     return xy + error, error
 
 

@@ -37,9 +37,8 @@ from twist_lmo.commands import CommandSpec, advance_heading_goal, advance_positi
 from twist_lmo.gait import GaitPrior, is_moving, reference_at_rest
 from twist_lmo.mdp.observations import TERMS as OBSERVATION_TERMS
 
-FORMAT_VERSION = 5  # 2: control.gait_prior; 3: commands.goal_leash, the squat posture in control.gait_prior; 4: control.odometry_stance;
-# 5: commands.rest_leash
-READABLE_VERSIONS = (2, 3, 4, 5)  # a version-2 export has no heading goal and no squat posture, and runs as trained
+FORMAT_VERSION = 4  # 2: control.gait_prior; 3: commands.goal_leash, the squat posture in control.gait_prior; 4: control.odometry_stance
+READABLE_VERSIONS = (2, 3, 4)  # a version-2 export has no heading goal and no squat posture, and runs as trained
 BACKENDS = {"onnx": "policy.onnx", "torchscript": "policy.pt"}
 BACKEND_ALIASES = {"jit": "torchscript", "pt": "torchscript", "ort": "onnx"}
 
@@ -58,12 +57,12 @@ METADATA_KEYS: dict[str, tuple[str, ...]] = {
         "class_name", "recurrent", "rnn_type", "rnn_hidden_dim", "rnn_num_layers", "obs_normalization",
         "network_input_size", "inputs", "outputs", "onnx_opset",
     ),
-    "commands": ("flags", "cruise_speed", "max_accel", "height_range", "height_rate", "dt", "shaping", "goal_leash", "rest_leash"),
+    "commands": ("flags", "cruise_speed", "max_accel", "height_range", "height_rate", "dt", "shaping", "goal_leash"),
     "training": ("expid", "iteration", "checkpoint", "git_commit", "exported_at", "config"),
     "versions": ("python", "numpy", "torch", "onnx", "onnxruntime", "mujoco", "rsl_rl"),
     "files": tuple(BACKENDS.values()),
 }
-SINCE_VERSION = {("commands", "goal_leash"): 3, ("control", "odometry_stance"): 4, ("commands", "rest_leash"): 5}
+SINCE_VERSION = {("commands", "goal_leash"): 3, ("control", "odometry_stance"): 4}
 TERM_KEYS = ("name", "size", "scale", "noise", "clip")
 FILE_KEYS = ("sha256", "bytes")
 LAYOUT_KEYS = ("name", "offset", "shape", "meaning")
