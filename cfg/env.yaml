@@ -38,6 +38,8 @@ env:
     height_range: [0.62, 0.78]      # squat .. stand pelvis height, m
     height_rate: 0.15               # m/s
     goal_leash: {position: 0.5, heading: 0.5}   # m, rad: the most the integrated goals lead the robot
+    stop_goal: lead                 # on a stop the position goal keeps its lead (lead) or leads by at most the distance
+                                    #   the reference has left to brake (braking; twist_lmo/commands.py)
     sampler:
       segment_s: [1.5, 5.0]
       stand_p: 0.15

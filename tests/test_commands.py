@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from twist_lmo.commands import PRIMITIVES, CommandSampler, CommandSpec, label_primitive, primitive_command, shape_reference
+from twist_lmo.commands import PRIMITIVES, CommandSampler, CommandSpec, label_primitive, primitive_command, rotate_planar, shape_reference
 
 
 @pytest.fixture
@@ -134,8 +134,42 @@ def test_position_goal_follows_the_heading_goal_and_is_leashed(spec):
     from twist_lmo.commands import advance_position_goal
 
     goal, xy = np.zeros((1, 2)), np.zeros((1, 2))
-    goal, err = advance_position_goal(goal, xy, np.array([np.pi / 2]), np.array([[0.3, 0.0]]), spec)
+    goal, err = advance_position_goal(goal, xy, np.array([np.pi / 2]), np.array([[0.3, 0.0]]), np.array([[1.0, 0, 0, 0.78]]), spec)
     np.testing.assert_allclose(err, [[0.0, 0.3 * spec.dt]], atol=1e-12)  # forward at heading 90 deg is +y
     for _ in range(500):
-        goal, err = advance_position_goal(goal, xy, np.zeros(1), np.array([[0.3, 0.0]]), spec)
+        goal, err = advance_position_goal(goal, xy, np.zeros(1), np.array([[0.3, 0.0]]), np.array([[1.0, 0, 0, 0.78]]), spec)
     assert np.linalg.norm(err) == pytest.approx(spec.goal_leash[0])
+
+
+@pytest.mark.parametrize("stop_goal", ["braking", "lead"])
+def test_a_stop_caps_the_lead_at_the_braking_distance_or_keeps_it(spec, stop_goal):
+    """A robot that lags 0.4 m behind its goal as the flag drops: with "braking" the goal then leads by the
+    distance the reference has left to brake, on that axis only; with "lead" it keeps the lag to walk off."""
+    import dataclasses
+
+    from twist_lmo.commands import advance_position_goal
+
+    spec = dataclasses.replace(spec, stop_goal=stop_goal)
+    heading = np.array([np.pi / 2])  # forward is world +y
+    goal, xy = np.array([[-0.1, 0.4]]), np.zeros((1, 2))  # 0.4 m ahead, 0.1 m to the right (heading frame)
+    stop = np.array([[0.0, 0.0, 0.0, 0.78]])
+    ref = np.array([[0.3, 0.0]])  # the reference still brakes forward
+    goal, err = advance_position_goal(goal, xy, heading, ref, stop, spec)
+    braking = 0.3**2 / (2 * spec.accel[0])
+    local = [[braking, 0.1]] if stop_goal == "braking" else [[0.4 + 0.3 * spec.dt, 0.1]]
+    np.testing.assert_allclose(rotate_planar(err, -heading), local, atol=1e-12)
+    moving = np.array([[1.0, 0.0, 0.0, 0.78]])  # the flag still set: the lead stays whatever the rule
+    _, err = advance_position_goal(np.array([[-0.1, 0.4]]), xy, heading, ref, moving, spec)
+    np.testing.assert_allclose(rotate_planar(err, -heading), [[0.4 + 0.3 * spec.dt, 0.1]], atol=1e-12)
+    _, err = advance_position_goal(np.array([[0.0, -0.2]]), xy, heading, ref, stop, spec)  # past the goal: not moved
+    np.testing.assert_allclose(rotate_planar(err, -heading), [[-0.2 + 0.3 * spec.dt, 0.0]], atol=1e-12)
+    _, err = advance_position_goal(np.array([[-0.1, 0.4]]), xy, heading, np.zeros((1, 2)), stop, spec)  # at rest
+    np.testing.assert_allclose(rotate_planar(err, -heading), [[0.4, 0.1]], atol=1e-12)
+
+
+def test_spec_refuses_an_unknown_stop_goal(cfg):
+    from twist_lmo.config import ConfigError
+
+    cfg["env"]["commands"]["stop_goal"] = "halt"
+    with pytest.raises(ConfigError, match="env.commands.stop_goal"):
+        CommandSpec.from_cfg(cfg, 0.02)

@@ -25,7 +25,7 @@ RNN = ["train.runner.actor.class_name=RNNModel", "train.runner.actor.rnn_hidden_
 KINDS = {
     "teacher_mlp": [],  # actor on [policy, privileged]
     "student_history": [*STUDENT, "env.short_history_length=5"],
-    "student_odometry": [*STUDENT, "env.short_history_length=2", "env.observations.policy.odometry_position_error={noise: 0.01}",
+    "student_odometry": [*STUDENT, "env.short_history_length=2", "env.commands.stop_goal=braking", "env.observations.policy.odometry_position_error={noise: 0.01}",
                          "env.observations.policy.odometry_lin_vel={noise: 0.05}", "env.observations.policy.odometry_stance_vel={noise: 0.05}"],
     "student_gru": [*STUDENT, *RNN, "train.runner.actor.rnn_type=gru"],
     "student_estimator": [*STUDENT, "train.runner.actor.class_name=twist_lmo.estimator:VelocityEstimatorMLP", "train.runner.actor.estimate_dim=3"],
@@ -190,8 +190,12 @@ def test_refuses_missing_and_extra_metadata(copy_of):
 def test_refuses_other_format_version_and_inconsistent_sizes(copy_of):
     d = copy_of()
     _edit_meta(d, lambda m: m.update(format_version=99))
-    with pytest.raises(DeployError, match=r"format_version 99 is not one this version reads \(2, 3, 4\)"):
+    with pytest.raises(DeployError, match=r"format_version 99 is not one this version reads \(2, 3, 4, 5\)"):
         load_policy(d)
+    d = copy_of()
+    _edit_meta(d, lambda m: m["commands"].update(stop_goal="halt"))
+    with pytest.raises(DeployError, match=r"commands.stop_goal 'halt' is not one of \['braking', 'lead'\]"):
+        LmoController.load(d)
     d = copy_of("teacher_mlp")
     _edit_meta(d, lambda m: m["observation"].update(frame_size=76))
     with pytest.raises(DeployError, match="terms add up to 75 values but 'observation.frame_size' is 76"):
@@ -295,7 +299,7 @@ def test_controller_runs_the_odometry_stance_rule_the_export_names(copy_of):
     _edit_meta(d, lambda m: m["control"].update(odometry_stance="sideways"))
     with pytest.raises(DeployError, match=r"control.odometry_stance 'sideways' is not one of \['lower_foot', 'least_motion_at_rest'\]"):
         LmoController.load(d)
-    _edit_meta(d, lambda m: (m["control"].pop("odometry_stance"), m.update(format_version=3)))
+    _edit_meta(d, lambda m: (m["control"].pop("odometry_stance"), m["commands"].pop("stop_goal"), m.update(format_version=3)))
     with pytest.warns(UserWarning, match="format 3 does not record the odometry's stance rule"):
         np.testing.assert_allclose(odometry_after_slide(d), [0.0, 0.0], atol=1e-9)
     _edit_meta(d, lambda m: (m["commands"].pop("goal_leash"), m.update(format_version=2)))  # format 2: no leash either
@@ -321,18 +325,24 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
     env = _quiet_env(actor.cfg, 2)
     env.reset()
     h = env.command_spec.stand_height  # robot 0 stands (the odometry's rule at rest), robot 1 walks (prior on, the lower-foot rule)
-    env.commands.set_external(np.array([0, 1]), np.array([[0.0, 0.0, 0.0, h], [1.0, 0.0, 0.0, h]]))
+    walk, stop = np.array([[0.0, 0.0, 0.0, h], [1.0, 0.0, 0.0, h]]), np.array([[0.0, 0.0, 0.0, h]] * 2)
     priv_terms = env.schema["privileged"].terms
     from twist_lmo.mdp import observations as obs_terms
 
     leg_ctrl = env.robot.actuator_ids[env.robot.leg_idx]
-    resets, envelope, odometry_speed, stance_speed = 0, 0.0, 0.0, 0.0
+    resets, envelope, odometry_speed, stance_speed, leads = 0, 0.0, 0.0, 0.0, {}
     for k in range(150):
+        env.commands.set_external(np.array([0, 1]), walk if k < 100 else stop)  # each tick: a robot reset by a fall walks on
+        if k in (100, 101):  # robot 1's goal lead as it walked, and after its stop
+            leads[k] = env.state.odometry_position_error[1, 0]
         s = env.state
         priv = np.concatenate([obs_terms.TERMS[t.name][0](s) for t in priv_terms], axis=1) if ctl.policy.needs_privileged else None
         foot_rel = s.foot_pos - s.base_pos[:, None]  # = leg kinematics turned by the IMU orientation
         targets = ctl.step(s.command, s.base_ang_vel, s.projected_gravity, s.joint_pos, s.joint_vel, priv, yaw=s.yaw, foot_rel=foot_rel)
         assert np.abs(ctl.frame - env.raw_frame(s)).max() < 1e-12
+        if k == 99:  # robot 1 falls 0.3 m further behind its goal (in both, from the next frame on), then stops: with
+            for goals in (env.odometry_goal, ctl.odometry_goal):  # stop_goal braking the goal then leads by the braking distance only
+                goals[1] += 0.3 * np.array([np.cos(ctl.heading_goal[1]), np.sin(ctl.heading_goal[1])])
         odometry_speed = max(odometry_speed, np.abs(s.odometry_lin_vel[1]).max())
         stance_speed = max(stance_speed, np.abs(s.odometry_stance_vel[1]).max())
         assert targets.shape == (2, 12)
@@ -347,6 +357,8 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
         resets += int(dones.sum())
     assert resets >= 1
     assert odometry_speed > 0.1 and stance_speed > 0.05  # the walking robot's odometry velocities were in the frames compared (where observed)
+    if env.command_spec.stop_goal == "braking":  # the stop's cap was in the frames compared
+        assert leads[100] > 0.25 and leads[101] < 0.1
     assert envelope == 1.0 and np.ptp(ctl.gait_prior.leg_offsets(np.linspace(0, 1, 5), np.ones(5))) > 0.3
     # single-robot form: 1-D inputs give 1-D targets
     one = LmoController.load(d)

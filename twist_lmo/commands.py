@@ -13,7 +13,10 @@ after a stop. Deployment runs the same function (it is part of the exported cont
 The reference also integrates into a goal: the heading goal (the yaw the robot should face, ``advance_heading_goal``)
 and, in training, the position goal (``advance_position_goal``), each held on a leash around the robot so a lagging
 robot is pulled back toward the commanded motion rather than toward a goal it can never reach. The heading error is
-deployable (the IMU measures yaw); the position error is privileged.
+deployable (the IMU measures yaw); the position error is privileged. A stop (``stop_goal: braking``) also drops the
+lag a walk has built up: while an axis's flag is 0 and the reference still brakes on it, the goal leads the robot
+on that axis by at most the distance the reference has left to brake, so "stop" means stop within the braking
+distance, as the planner assumes, and not "walk on until the lag is made up".
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import numpy as np
 from twist_lmo.config import ConfigError, require_positive, require_range
 
 PRIMITIVES = ("approach", "sidestep_align", "turn_to_target", "squat_place", "stabilize")
+STOP_GOALS = ("braking", "lead")  # what a stop does to the position goal's lead (CommandSpec.stop_goal)
 # Squat if h* is this far below the stand height.
 SQUAT_MARGIN = 0.02
 
@@ -39,6 +43,7 @@ class CommandSpec:
     height_rate: float  # m/s
     dt: float  # control period
     goal_leash: tuple[float, float] = (0.5, 0.5)  # (position m, heading rad): the most a goal leads the robot
+    stop_goal: str = "lead"  # "braking": a stop caps the position goal's lead at the braking distance; "lead": keeps it
 
     @classmethod
     def from_cfg(cls, cfg: dict, dt: float) -> "CommandSpec":
@@ -54,17 +59,23 @@ class CommandSpec:
         leash = c.get("goal_leash", {"position": 0.5, "heading": 0.5})  # runs saved before the goals had this default
         if not isinstance(leash, dict) or any(not isinstance(leash.get(k), (int, float)) or leash[k] <= 0 for k in ("position", "heading")):
             raise ConfigError(f"config key 'env.commands.goal_leash' must be {{position: m > 0, heading: rad > 0}}, got {leash!r}")
+        stop_goal = c.get("stop_goal", "lead")  # runs saved before session 20 kept their lead on a stop
+        if stop_goal not in STOP_GOALS:
+            raise ConfigError(f"config key 'env.commands.stop_goal' must be one of {STOP_GOALS}, got {stop_goal!r}")
         return cls(np.array(c["cruise_speed"], float), np.array(c["max_accel"], float), (lo, hi), float(c["height_rate"]), dt,
-                   (float(leash["position"]), float(leash["heading"])))
+                   (float(leash["position"]), float(leash["heading"])), stop_goal)
 
     @classmethod
     def from_dict(cls, d: dict, dt: float | None = None) -> "CommandSpec":
         """What ``to_dict`` wrote (export metadata); ``dt`` where the dict has none. Raises KeyError, TypeError,
         ValueError on a malformed dict."""
         leash = d.get("goal_leash", [0.5, 0.5])
+        stop_goal = d.get("stop_goal", "lead")
+        if stop_goal not in STOP_GOALS:
+            raise ValueError(f"stop_goal must be one of {STOP_GOALS}, got {stop_goal!r}")
         return cls(np.asarray(d["cruise_speed"], float), np.asarray(d["max_accel"], float),
                    (float(d["height_range"][0]), float(d["height_range"][1])), float(d["height_rate"]),
-                   float(d["dt"] if dt is None else d.get("dt", dt)), (float(leash[0]), float(leash[1])))
+                   float(d["dt"] if dt is None else d.get("dt", dt)), (float(leash[0]), float(leash[1])), stop_goal)
 
     @property
     def stand_height(self) -> float:
@@ -80,6 +91,7 @@ class CommandSpec:
             "dt": self.dt,
             "shaping": "rate_limited_ramp",
             "goal_leash": list(self.goal_leash),
+            "stop_goal": self.stop_goal,
         }
 
     def validate(self, u: np.ndarray) -> None:
@@ -131,11 +143,21 @@ def advance_heading_goal(goal: np.ndarray, yaw: np.ndarray, yaw_rate: np.ndarray
     return yaw + error, error
 
 
-def advance_position_goal(goal: np.ndarray, xy: np.ndarray, heading: np.ndarray, velocity: np.ndarray, spec: CommandSpec) -> tuple[np.ndarray, np.ndarray]:
+def advance_position_goal(goal: np.ndarray, xy: np.ndarray, heading: np.ndarray, velocity: np.ndarray, flags: np.ndarray,
+                          spec: CommandSpec) -> tuple[np.ndarray, np.ndarray]:
     """One control step of the world position goal (N,2): integrate the reference velocity (N,2, heading frame)
-    turned by the heading goal (N,), then keep the goal within the position leash of the robot ``xy``.
+    turned by the heading goal (N,), cap the lead on braking axes (``flags`` (N,>=2): the command flags the velocity
+    was shaped from; CommandSpec.stop_goal), then keep the goal within the position leash of the robot ``xy``.
     Returns (goal, error = goal - xy in the world frame)."""
     error = goal + rotate_planar(velocity, heading) * spec.dt - xy
+    if spec.stop_goal == "braking":
+        braking = (flags[:, :2] == 0) & (velocity != 0)
+        if braking.any():
+            direction = np.sign(velocity)
+            local = rotate_planar(error, -heading)
+            most = velocity**2 / (2 * spec.accel[:2])  # the distance the reference has left to brake
+            local = np.where(braking & (local * direction > most), direction * most, local)
+            error = rotate_planar(local, heading)
     norm = np.linalg.norm(error, axis=1, keepdims=True)
     error *= np.minimum(1.0, spec.goal_leash[0] / np.maximum(norm, 1e-12))
     return xy + error, error

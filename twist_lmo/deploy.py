@@ -33,12 +33,13 @@ from typing import Sequence
 import numpy as np
 
 from twist_lmo import odometry
-from twist_lmo.commands import CommandSpec, advance_heading_goal, advance_position_goal, rotate_planar, shape_reference
+from twist_lmo.commands import STOP_GOALS, CommandSpec, advance_heading_goal, advance_position_goal, rotate_planar, shape_reference
 from twist_lmo.gait import GaitPrior, is_moving, reference_at_rest
 from twist_lmo.mdp.observations import TERMS as OBSERVATION_TERMS
 
-FORMAT_VERSION = 4  # 2: control.gait_prior; 3: commands.goal_leash, the squat posture in control.gait_prior; 4: control.odometry_stance
-READABLE_VERSIONS = (2, 3, 4)  # a version-2 export has no heading goal and no squat posture, and runs as trained
+FORMAT_VERSION = 5  # 2: control.gait_prior; 3: commands.goal_leash, the squat posture in control.gait_prior; 4: control.odometry_stance;
+# 5: commands.stop_goal
+READABLE_VERSIONS = (2, 3, 4, 5)  # a version-2 export has no heading goal and no squat posture, and runs as trained
 BACKENDS = {"onnx": "policy.onnx", "torchscript": "policy.pt"}
 BACKEND_ALIASES = {"jit": "torchscript", "pt": "torchscript", "ort": "onnx"}
 
@@ -57,12 +58,12 @@ METADATA_KEYS: dict[str, tuple[str, ...]] = {
         "class_name", "recurrent", "rnn_type", "rnn_hidden_dim", "rnn_num_layers", "obs_normalization",
         "network_input_size", "inputs", "outputs", "onnx_opset",
     ),
-    "commands": ("flags", "cruise_speed", "max_accel", "height_range", "height_rate", "dt", "shaping", "goal_leash"),
+    "commands": ("flags", "cruise_speed", "max_accel", "height_range", "height_rate", "dt", "shaping", "goal_leash", "stop_goal"),
     "training": ("expid", "iteration", "checkpoint", "git_commit", "exported_at", "config"),
     "versions": ("python", "numpy", "torch", "onnx", "onnxruntime", "mujoco", "rsl_rl"),
     "files": tuple(BACKENDS.values()),
 }
-SINCE_VERSION = {("commands", "goal_leash"): 3, ("control", "odometry_stance"): 4}
+SINCE_VERSION = {("commands", "goal_leash"): 3, ("control", "odometry_stance"): 4, ("commands", "stop_goal"): 5}
 TERM_KEYS = ("name", "size", "scale", "noise", "clip")
 FILE_KEYS = ("sha256", "bytes")
 LAYOUT_KEYS = ("name", "offset", "shape", "meaning")
@@ -187,6 +188,8 @@ def command_spec_from_dict(d: dict) -> CommandSpec:
     """The CommandSpec that CommandSpec.to_dict() wrote (metadata 'commands')."""
     if d.get("shaping") != "rate_limited_ramp":
         raise DeployError(f"policy.json: command shaping {d.get('shaping')!r} is not supported (only 'rate_limited_ramp')")
+    if d.get("stop_goal", "lead") not in STOP_GOALS:
+        raise DeployError(f"policy.json: commands.stop_goal {d['stop_goal']!r} is not one of {list(STOP_GOALS)}")
     return CommandSpec.from_dict(d)
 
 
@@ -498,9 +501,10 @@ class LmoController:
         self.first[m] = True
         self.state[m] = 0.0
 
-    def _advance_odometry(self, foot_rel, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One tick of the leg odometry and its position goal; returns goal minus odometry, the odometry's velocity
-        over the tick and its mean over the last stance, all in the heading frame."""
+    def _advance_odometry(self, foot_rel, yaw: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One tick of the leg odometry and its position goal (whose lead the tick's command ``u`` may cap on a stop);
+        returns goal minus odometry, the odometry's velocity over the tick and its mean over the last stance, all in
+        the heading frame."""
         if foot_rel is None:
             raise DeployError(f"this policy observes the leg odometry ({' or '.join(ODOMETRY_TERMS)}): pass foot_rel= (each sole minus the pelvis, world axes, m)")
         rel = np.asarray(foot_rel, float)
@@ -519,7 +523,7 @@ class LmoController:
         stance_vel = self.odometry_window.advance(odometry_xy)
         self.prev_foot_rel = rel.copy()
         velocity = np.where(first[:, None], 0.0, self.reference[:, :2])
-        self.odometry_goal, error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, velocity, self.spec)
+        self.odometry_goal, error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, velocity, u, self.spec)
         return rotate_planar(error, -yaw), rotate_planar(odometry_vel, -yaw), rotate_planar(stance_vel, -yaw)
 
     def _rows(self, x, size: int, what: str) -> np.ndarray:
@@ -547,7 +551,7 @@ class LmoController:
             _, heading_error = advance_heading_goal(self.heading_goal, yaw, np.where(self.first, 0.0, self.reference[:, 2]), self.spec)
             self.heading_goal = yaw + heading_error  # (the goal integrates the reference of the previous tick, as in training)
         if self.needs_odometry:
-            odometry_error, odometry_vel, odometry_stance_vel = self._advance_odometry(foot_rel, yaw)
+            odometry_error, odometry_vel, odometry_stance_vel = self._advance_odometry(foot_rel, yaw, u)
         # robots past their first tick advance the clock and shape the reference (np.where: cheaper than masks here)
         self.phase = np.where(self.first, self.phase, np.mod(self.phase + self.dt / self.gait_period, 1.0))
         self.reference = np.where(self.first[:, None], self.reference, shape_reference(self.reference, u, self.spec))

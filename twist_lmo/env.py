@@ -496,14 +496,14 @@ class LmoEnv:
         if advance:  # the goals integrate the reference that was in effect during this step
             spec = self.command_spec
             self.heading_goal, heading_error = advance_heading_goal(self.heading_goal, yaw, self.reference[:, 2], spec)
-            self.position_goal, position_error = advance_position_goal(self.position_goal, xy, self.heading_goal, self.reference[:, :2], spec)
+            self.position_goal, position_error = advance_position_goal(self.position_goal, xy, self.heading_goal, self.reference[:, :2], self.commands.u, spec)
             foot_rel = foot_pos - qpos[:, None, 0:3]
             odometry_xy = odometry.advance(self.odometry_xy, self.prev_foot_rel, foot_rel, reference_at_rest(self.reference))
             self.odometry_vel = (odometry_xy - self.odometry_xy) / self.dt
             self.odometry_xy = odometry_xy
             self.odometry_stance_vel = self.odometry_window.advance(odometry_xy)
             self.prev_foot_rel = foot_rel
-            self.odometry_goal, odometry_error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, self.reference[:, :2], spec)
+            self.odometry_goal, odometry_error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, self.reference[:, :2], self.commands.u, spec)
         else:
             heading_error, position_error = wrap_angle(self.heading_goal - yaw), self.position_goal - xy
             odometry_error = self.odometry_goal - self.odometry_xy

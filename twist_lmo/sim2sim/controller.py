@@ -64,7 +64,8 @@ class Privileged:
         geoms = [g for g in range(m.ngeom) if world.body_foot[m.geom_bodyid[g]] >= 0 and m.geom_contype[g]]
         self.friction = float(m.geom_friction[geoms[0], 0]) if geoms else 1.0
 
-    def __call__(self) -> np.ndarray:
+    def __call__(self, u: np.ndarray) -> np.ndarray:
+        """The privileged frame for the coming tick, whose command is ``u`` (4,)."""
         w = self.world
         d = w.data
         pos, _, rot = w.base()
@@ -73,7 +74,7 @@ class Privileged:
             if name == "base_lin_vel":
                 v = rot.T @ d.qvel[w.root_v : w.root_v + 3]
             elif name == "position_error":
-                v = self._position_error(pos, rot)
+                v = self._position_error(pos, rot, u)
             elif name == "base_height":
                 v = pos[2:3]
             elif name == "foot_contact_forces":
@@ -96,7 +97,7 @@ class Privileged:
             parts.append(v)
         return np.concatenate(parts) if parts else np.zeros(0)
 
-    def _position_error(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    def _position_error(self, pos: np.ndarray, rot: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The position goal (commands.advance_position_goal) minus the base, heading frame; restarts at the base
         on the controller's first tick after a reset."""
         from twist_lmo.commands import advance_position_goal, rotate_planar, yaw_of  # noqa: PLC0415
@@ -107,5 +108,5 @@ class Privileged:
             self.position_goal = xy.copy()
             error = np.zeros((1, 2))
         else:
-            self.position_goal, error = advance_position_goal(self.position_goal, xy, c.heading_goal, c.reference[:, :2], c.spec)
+            self.position_goal, error = advance_position_goal(self.position_goal, xy, c.heading_goal, c.reference[:, :2], np.asarray(u, float)[None], c.spec)
         return rotate_planar(error, -yaw_of(rot)[None])[0]

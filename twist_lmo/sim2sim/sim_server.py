@@ -331,7 +331,7 @@ class Robot:
             age_ms = math.nan if cmd is None else (self._clock() - (cmd.t if self.realtime else cmd.sim_t)) * 1e3
         w = self.world
         w.set_payload(self.payload)
-        priv = self.privileged() if self.privileged is not None else None
+        priv = self.privileged(u) if self.privileged is not None else None
         gyro, grav, q, dq, yaw, foot_rel = self.sensors()
         t1 = time.perf_counter()
         if self.args.drop_action > 0 and self.rng.random() < self.args.drop_action:
