@@ -83,3 +83,14 @@ def test_missing_joint_is_a_clear_error(robot):
 
     with pytest.raises(ConfigError, match="no joint 'left_wrist_roll_joint'"):
         Robot.from_model(robot.model, robot.mjcf_path, JOINTS + ("left_wrist_roll_joint",))
+
+
+def test_bench_feeds_the_odometry_the_stand_keyframes_soles(robot):
+    """deploy_bench's fixed foot_rel is each sole site minus the pelvis at the model's stand keyframe."""
+    from twist_lmo.deploy_bench import STANDING_FOOT_REL
+
+    m = robot.model
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    mujoco.mj_forward(m, d)
+    np.testing.assert_allclose(d.site_xpos[robot.foot_site_ids] - d.qpos[:3], STANDING_FOOT_REL, atol=1e-3)

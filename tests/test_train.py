@@ -82,14 +82,21 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
     assert steps == [steps[0] * (k + 1) for k in range(4)], steps  # the resumed curve goes on counting env steps
     suite = tmp_path / "tiny.yaml"
     suite.write_text(SHORT_SUITE)
-    rc = evaluation.main(["tiny_a", "--suite", str(suite), "--seeds", "2", "--threads", "1"])
+    rc = evaluation.main(["tiny_a", "--suite", str(suite), "--seeds", "2", "--threads", "1", "--trace"])
     assert rc in (0, 1)
     report = d / "eval" / "3" / "tiny" / "report.json"  # another suite than the default two: its own folder
     assert report.is_file() and (report.parent / "report.md").is_file()
     assert not (d / "eval" / "3" / "report.json").exists()
+    import csv
     import json
 
     r = json.loads(report.read_text())
+    with open(report.parent / "traces" / "tiny" / "step_seed1.csv") as f:  # a row per tick, with the planner's side
+        trace = list(csv.DictReader(f))
+    assert len(trace) == round(float(trace[-1]["t"]) / 0.02) and trace[0]["primitive"] == "approach"
+    assert trace[0]["u_x"] == "1" and np.isfinite(float(trace[0]["past_goal_m"])) and trace[0]["past_goal_rad"] == "nan"
+    assert float(trace[0]["past_goal_m"]) < 0 and np.isfinite(float(trace[-1]["goal_error_x"]))  # short of the goal at the start
+    assert {row["primitive"] for row in trace} <= {"approach", "stabilize"}
     assert set(r["suites"]["tiny"]["scenarios"]) == {"stand", "step"}
     assert len(r["suites"]["tiny"]["scenarios"]["stand"]["per_seed"]) == 2
     runs = sum(row["seeds_passed"] for row in r["suites"]["tiny"]["scenarios"].values())

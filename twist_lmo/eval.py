@@ -13,6 +13,7 @@ import argparse
 import contextlib
 import copy
 import csv
+import io
 import json
 import sys
 import time
@@ -27,7 +28,7 @@ from twist_lmo.env import LmoEnv, command_spec
 from twist_lmo.mdp import observations as obs_terms
 from twist_lmo.policy import TrainedActor, load_actor
 from twist_lmo.runs import RunError, write_text
-from twist_lmo.scenario import RobotSample, ScenarioPlayer
+from twist_lmo.scenario import SAMPLE_COLUMNS, RobotSample, ScenarioPlayer
 from twist_lmo.suite import METRICS, Suite, SuiteError, load_suite
 
 DEFAULT_SUITES = ("cfg/suites/lmo_basic.yaml", "cfg/suites/wbvla_table3.yaml")
@@ -49,8 +50,9 @@ def evaluation_config(cfg: dict, num_envs: int, episode_s: float) -> dict:
     return c
 
 
-def run_suites(policy, cfg: dict, suites: list[Suite], seeds: int = 3, threads: int | None = None) -> dict:
-    """Run every scenario of every suite for ``seeds`` seeds at once; returns the report dict."""
+def run_suites(policy, cfg: dict, suites: list[Suite], seeds: int = 3, threads: int | None = None, trace_dir: Path | None = None) -> dict:
+    """Run every scenario of every suite for ``seeds`` seeds at once; returns the report dict. With ``trace_dir``
+    each run's ticks are also written to ``<trace_dir>/<suite>/<scenario>_seed<k>.csv`` (write_traces)."""
     jobs = [(s, sc, k) for s in suites for sc in s.scenarios for k in range(seeds)]
     horizon = max(sc.max_duration_s for _, sc, _ in jobs) + 2.0
     # each run's noise is seeded by its suite, scenario and seed: the same in any mix of suites (``--suite`` alone)
@@ -80,6 +82,8 @@ def run_suites(policy, cfg: dict, suites: list[Suite], seeds: int = 3, threads: 
         for i, p in enumerate(players):
             if not p.done:
                 p.observe(robot_sample(terminal if dones[i] and terminal is not None else s, i, bool(fell[i])))
+    if trace_dir is not None:
+        write_traces(trace_dir, players, jobs)
     report: dict = {"seeds": seeds, "wall_s": round(time.time() - t0, 2), "suites": {}}
     for suite in suites:
         rows = {}
@@ -100,6 +104,17 @@ def run_suites(policy, cfg: dict, suites: list[Suite], seeds: int = 3, threads: 
     return report
 
 
+def write_traces(trace_dir: Path, players: list[ScenarioPlayer], jobs: list) -> None:
+    """One CSV per run: a row per tick, SAMPLE_COLUMNS and the primitive (docs/suites.md "Traces")."""
+    for p, (suite, sc, k) in zip(players, jobs):
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow([*SAMPLE_COLUMNS, "primitive"])
+        w.writerows((*(f"{v:.6g}" for v in row[:-1]), row[-1]) for row in p.trace_rows())
+        (trace_dir / suite.name).mkdir(parents=True, exist_ok=True)
+        write_text(trace_dir / suite.name / f"{sc.name}_seed{k}.csv", buf.getvalue())
+
+
 def robot_sample(s, i: int, fell: bool) -> RobotSample:
     return RobotSample(
         xy=s.base_pos[i, :2].copy(),
@@ -112,6 +127,7 @@ def robot_sample(s, i: int, fell: bool) -> RobotSample:
         touchdowns=int(s.touchdown[i].sum()),
         fell=fell,
         odometry_xy=s.odometry_xy[i].copy(),
+        goal_error=s.position_error[i].copy(),
     )
 
 
@@ -195,6 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--blind", action="append", default=[], metavar="TERM",
                    help="observation term the policy reads as zeros (repeatable): how much do its results rest on it?")
+    p.add_argument("--trace", action="store_true", help="also write each run's ticks to <report folder>/traces/<suite>/<scenario>_seed<k>.csv")
     args = p.parse_args(argv)
     try:
         if args.seeds < 1:
@@ -203,17 +220,17 @@ def main(argv: list[str] | None = None) -> int:
         cfg = policy.cfg
         spec = command_spec(cfg)
         suites = [load_suite(s, spec) for s in (args.suite or DEFAULT_SUITES)]
+        out = out_root / "eval" / str(policy.iteration)
+        if [s.path.resolve() for s in suites] != [(PROJECT_ROOT / x).resolve() for x in DEFAULT_SUITES]:
+            out = out / "+".join(s.name for s in suites)  # other suites never overwrite the default report
+        if args.blind:
+            out = out / ("blind-" + "+".join(args.blind))
+            label += f", blind to {', '.join(args.blind)}"
         with blinded(args.blind):
-            report = run_suites(policy, cfg, suites, args.seeds, args.threads)
+            report = run_suites(policy, cfg, suites, args.seeds, args.threads, out / "traces" if args.trace else None)
     except (ConfigError, RunError, SuiteError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    out = out_root / "eval" / str(policy.iteration)
-    if [s.path.resolve() for s in suites] != [(PROJECT_ROOT / x).resolve() for x in DEFAULT_SUITES]:
-        out = out / "+".join(s.name for s in suites)  # other suites never overwrite the default report
-    if args.blind:
-        out = out / ("blind-" + "+".join(args.blind))
-        label += f", blind to {', '.join(args.blind)}"
     write_report(report, out, f"# {label}")
     print(format_report(report))
     print(f"report: {out / 'report.md'}")

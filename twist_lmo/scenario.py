@@ -21,6 +21,12 @@ from twist_lmo.suite import Scenario
 from twist_lmo.upper_body import CLIP_DURATIONS, CLIP_NAMES, clip_pose, interpolate_clips
 
 SETTLE_SPEED = 0.05  # m/s and rad/s below which the robot counts as still
+# one row per tick (ScenarioPlayer.samples; ``trace_rows`` adds the primitive): the robot after the tick, world frame,
+# and what the planner had sent and shaped for it
+SAMPLE_COLUMNS = ("t", "x", "y", "yaw", "planar_speed", "yaw_rate", "height", "com_x", "com_y", "torso_ang_vel",
+                  "touchdowns", "at_rest", "flags_zero", "odometry_x", "odometry_y", "u_x", "u_y", "u_yaw", "u_height",
+                  "ref_vx", "ref_vy", "ref_wz", "ref_height", "past_goal_m", "past_goal_rad", "goal_error_x",
+                  "goal_error_y")
 PUSH_DURATION_S = 0.2
 
 
@@ -47,6 +53,7 @@ class RobotSample:
     touchdowns: int  # feet that touched down this tick
     fell: bool
     odometry_xy: np.ndarray | None = None  # (2,) the leg odometry's position (docs/commands.md), where it is known
+    goal_error: np.ndarray | None = None  # (2,) the policy's position goal minus the base, heading frame, where known
 
 
 @dataclass
@@ -75,7 +82,8 @@ class ScenarioPlayer:
         self.done = False
         self.fell = False
         self.timed_out = False
-        self.samples: list[tuple] = []
+        self.samples: list[tuple] = []  # SAMPLE_COLUMNS
+        self.sample_primitives: list[str] = []
         self.overshoot_m = 0.0
         self.overshoot_rad = 0.0
         # stopped conditional goals (past_goal's tuples) still watched for overshoot, by kind ("distance",
@@ -197,8 +205,11 @@ class ScenarioPlayer:
         flags_zero = not np.any(self.u[:3])
         at_rest = flags_zero and np.all(self.ref[0, :3] == 0)
         odometry = r.odometry_xy if r.odometry_xy is not None else (np.nan, np.nan)
+        past = [past_goal(g, r.xy, r.yaw) if g else np.nan for g in self._goals_in_play(seg)]
         self.samples.append((self.t, r.xy[0], r.xy[1], r.yaw, r.planar_speed, r.yaw_rate, r.height, r.com_xy[0], r.com_xy[1],
-                             float(np.linalg.norm(r.torso_ang_vel)), r.touchdowns, at_rest, flags_zero, *odometry))
+                             float(np.linalg.norm(r.torso_ang_vel)), r.touchdowns, at_rest, flags_zero, *odometry, *self.u,
+                             *self.ref[0], *past, *(r.goal_error if r.goal_error is not None else (np.nan, np.nan))))
+        self.sample_primitives.append(seg.primitive)
         if not seg.conditional and self.seg_t > seg.duration_s - 1.0:
             self._height_window.append(abs(r.height - float(self.u[3])))
         if seg.conditional:
@@ -219,6 +230,12 @@ class ScenarioPlayer:
             self.last_stop_t = self.t
             self._overshoot_watch[self.conditional_goal[0]] = self.conditional_goal
 
+    def _goals_in_play(self, seg) -> tuple:
+        """The distance goal and the heading goal that a trace measures the robot against (None where there is none):
+        the conditional segment's own, else the stopped one still watched for overshoot."""
+        own = self.conditional_goal if seg.conditional else None
+        return tuple(own if own and own[0] == kind else self._overshoot_watch.get(kind) for kind in ("distance", "heading"))
+
     def _watch_overshoot(self, r: RobotSample) -> None:
         """How far the robot has passed a stopped goal: from the stop on, through the following segments, until a
         segment moves on that goal's axes again (so a turn after a sidestep still holds the sidestep's goal)."""
@@ -229,8 +246,8 @@ class ScenarioPlayer:
 
     # --- score --------------------------------------------------------------------------------------------
     def metrics(self) -> dict:
-        a = np.array(self.samples, float) if self.samples else np.zeros((1, 15))
-        t, x, y, yaw, speed, yaw_rate, height, cx, cy, wnorm, touch, at_rest, still, ox, oy = a.T
+        a = np.array(self.samples, float) if self.samples else np.zeros((1, len(SAMPLE_COLUMNS)))
+        t, x, y, yaw, speed, yaw_rate, height, cx, cy, wnorm, touch, at_rest, still, ox, oy = a.T[:15]
         error = np.array([x[-1], y[-1]]) - self.goal_xy  # final position minus the goal, world frame
         error_in_goal_frame = rotate_planar(error[None], np.array([-self.goal_yaw]))[0]
         m = {
@@ -263,6 +280,10 @@ class ScenarioPlayer:
         else:
             m["settle_time_s"] = 0.0
         return m
+
+    def trace_rows(self) -> list[tuple]:
+        """The ticks played so far, each SAMPLE_COLUMNS then its segment's primitive (``eval --trace``)."""
+        return [(*row, primitive) for row, primitive in zip(self.samples, self.sample_primitives)]
 
     def passed(self, m: dict) -> tuple[bool, list[str]]:
         failures = []
