@@ -147,8 +147,8 @@ def advance_position_goal(goal: np.ndarray, xy: np.ndarray, heading: np.ndarray,
                           spec: CommandSpec) -> tuple[np.ndarray, np.ndarray]:
     """One control step of the world position goal (N,2): integrate the reference velocity (N,2, heading frame)
     turned by the heading goal (N,), cap the lead on braking axes (``flags`` (N,>=2): the tick's command, whose zero
-    flags on a still moving reference are a stop; CommandSpec.stop_goal), then keep the goal within the position leash of the robot ``xy``.
-    Returns (goal, error = goal - xy in the world frame)."""
+    flags on a still moving reference are a stop; CommandSpec.stop_goal), then keep the goal within the position
+    leash of the robot ``xy``. Returns (goal, error = goal - xy in the world frame)."""
     error = goal + rotate_planar(velocity, heading) * spec.dt - xy
     if spec.stop_goal == "braking":
         braking = (flags[:, :2] == 0) & (velocity != 0)
