@@ -72,7 +72,7 @@ class CommandSpec:
         leash = d.get("goal_leash", [0.5, 0.5])
         stop_goal = d.get("stop_goal", "lead")
         if stop_goal not in STOP_GOALS:
-            raise ValueError(f"stop_goal must be one of {STOP_GOALS}, got {stop_goal!r}")
+            raise ValueError(f"commands.stop_goal {stop_goal!r} is not one of {list(STOP_GOALS)}")
         return cls(np.asarray(d["cruise_speed"], float), np.asarray(d["max_accel"], float),
                    (float(d["height_range"][0]), float(d["height_range"][1])), float(d["height_rate"]),
                    float(d["dt"] if dt is None else d.get("dt", dt)), (float(leash[0]), float(leash[1])), stop_goal)

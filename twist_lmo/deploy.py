@@ -33,7 +33,7 @@ from typing import Sequence
 import numpy as np
 
 from twist_lmo import odometry
-from twist_lmo.commands import STOP_GOALS, CommandSpec, advance_heading_goal, advance_position_goal, rotate_planar, shape_reference
+from twist_lmo.commands import CommandSpec, advance_heading_goal, advance_position_goal, rotate_planar, shape_reference
 from twist_lmo.gait import GaitPrior, is_moving, reference_at_rest
 from twist_lmo.mdp.observations import TERMS as OBSERVATION_TERMS
 
@@ -188,9 +188,10 @@ def command_spec_from_dict(d: dict) -> CommandSpec:
     """The CommandSpec that CommandSpec.to_dict() wrote (metadata 'commands')."""
     if d.get("shaping") != "rate_limited_ramp":
         raise DeployError(f"policy.json: command shaping {d.get('shaping')!r} is not supported (only 'rate_limited_ramp')")
-    if d.get("stop_goal", "lead") not in STOP_GOALS:
-        raise DeployError(f"policy.json: commands.stop_goal {d['stop_goal']!r} is not one of {list(STOP_GOALS)}")
-    return CommandSpec.from_dict(d)
+    try:
+        return CommandSpec.from_dict(d)
+    except ValueError as e:  # a value CommandSpec refuses (the stop goal rule), named by its key
+        raise DeployError(f"policy.json: {e}") from e
 
 
 def joint_index(policy_names: Sequence[str], robot_names: Sequence[str], what: str = "policy") -> np.ndarray:
