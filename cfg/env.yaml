@@ -50,6 +50,8 @@ env:
       single_axis_p: 0.7
       move_squat_p: 0.25
       speed_scale: [0.5, 2.0]       # goal speed = cruise x U(range) per axis and segment (evaluation: cruise)
+      final_speed_scale: null       # the range at full disturbance, reached linearly from speed_scale as the
+                                    #   disturbance rises (WholeBodyVLA's stage II: cruise speeds); null: speed_scale throughout
 
   observations:
     policy:                         # deployable: what the robot itself measures and is told

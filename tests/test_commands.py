@@ -113,6 +113,53 @@ def test_sampler_refuses_a_bottom_share_outside_0_1(cfg, spec):
         CommandSampler(cfg, spec, 4, np.random.default_rng(0))
 
 
+def sampled_speed_scales(sampler) -> np.ndarray:
+    """Goal-speed scales of the segments every env samples next."""
+    sampler.time_left[:] = 0.0
+    sampler.step(0.02)
+    return sampler.speed_scale
+
+
+def test_goal_speeds_narrow_to_the_final_range_as_the_disturbance_rises(cfg, spec):
+    cfg["env"]["commands"]["sampler"].update(speed_scale=[0.5, 2.0], final_speed_scale=[1.0, 1.0])
+    sampler = CommandSampler(cfg, spec, 4000, np.random.default_rng(0))
+    first = sampled_speed_scales(sampler)
+    assert first.min() < 0.55 and first.max() > 1.95
+    sampler.set_disturbance(0.5)
+    half = sampled_speed_scales(sampler)
+    assert half.min() >= 0.75 and half.max() <= 1.5 and half.min() < 0.8 and half.max() > 1.45
+    sampler.set_disturbance(1.0)
+    np.testing.assert_array_equal(sampled_speed_scales(sampler), 1.0)
+
+
+def test_the_env_narrows_goal_speeds_with_its_curriculum(cfg):
+    from twist_lmo.curriculum import MAX_LEVEL
+    from twist_lmo.env import LmoEnv
+
+    cfg["env"]["commands"]["sampler"].update(speed_scale=[0.5, 2.0], final_speed_scale=[0.9, 1.1])
+    env = LmoEnv(cfg, num_envs=2, seed=0)
+    assert env.commands.speed_range == (0.5, 2.0)  # the curriculum starts undisturbed
+    env.set_curriculum_level(MAX_LEVEL)
+    assert env.commands.speed_range == pytest.approx((0.9, 1.1))
+
+
+def test_without_a_final_range_the_goal_speeds_keep_one_range(cfg, spec):
+    cfg["env"]["commands"]["sampler"]["final_speed_scale"] = None
+    sampler = CommandSampler(cfg, spec, 4, np.random.default_rng(0))
+    sampler.set_disturbance(1.0)
+    assert sampler.speed_range == tuple(cfg["env"]["commands"]["sampler"]["speed_scale"])
+    del cfg["env"]["commands"]["sampler"]["final_speed_scale"]  # a run saved before the key existed
+    assert CommandSampler(cfg, spec, 4, np.random.default_rng(0)).final_speed_range == sampler.initial_speed_range
+
+
+def test_sampler_refuses_a_malformed_final_speed_range(cfg, spec):
+    from twist_lmo.config import ConfigError
+
+    cfg["env"]["commands"]["sampler"]["final_speed_scale"] = [1.2, 0.8]
+    with pytest.raises(ConfigError, match="final_speed_scale"):
+        CommandSampler(cfg, spec, 4, np.random.default_rng(0))
+
+
 def test_heading_goal_integrates_the_yaw_rate_and_stays_on_its_leash(spec):
     from twist_lmo.commands import advance_heading_goal
 

@@ -201,7 +201,8 @@ class CommandSampler:
     A segment is one of stand (all flags 0 at stand height), squat (flags 0; with ``squat_bottom_p`` the bottom of
     the height range, the squat primitive's own height, otherwise a random h*), or move (one axis with probability
     ``single_axis_p``, otherwise two, random signs, stand height or with ``move_squat_p`` a random height), each with
-    a random goal-speed scale per axis (``speed_scale``). Every segment switch is a start or a stop for the reference
+    a random goal-speed scale per axis (``speed_scale``, narrowing to ``final_speed_scale`` with the disturbance).
+    Every segment switch is a start or a stop for the reference
     shaper.
     """
 
@@ -221,11 +222,22 @@ class CommandSampler:
         self.squat_bottom_p = float(c.get("squat_bottom_p", 0.0))  # runs saved before it existed: uniform heights
         if not 0.0 <= self.squat_bottom_p <= 1.0:
             raise ConfigError(f"config key 'env.commands.sampler.squat_bottom_p' must lie in [0, 1], got {self.squat_bottom_p}")
-        self.speed_range = require_range(cfg, "env.commands.sampler.speed_scale", 0.0)
+        self.initial_speed_range = require_range(cfg, "env.commands.sampler.speed_scale", 0.0)
+        self.final_speed_range = (  # runs saved before the key existed, and null: one range throughout
+            self.initial_speed_range if c.get("final_speed_scale") is None
+            else require_range(cfg, "env.commands.sampler.final_speed_scale", 0.0))
+        self.speed_range = self.initial_speed_range
         self.u = np.zeros((num_envs, 4))
         self.u[:, 3] = spec.stand_height
         self.speed_scale = np.ones((num_envs, 3))
         self.time_left = np.zeros(num_envs)
+
+    def set_disturbance(self, disturbance: float) -> None:
+        """Move the goal-speed range from ``speed_scale`` (disturbance 0) linearly to ``final_speed_scale`` (1), for
+        segments sampled from now on: WholeBodyVLA's second stage trains at the cruise speeds a deployment uses,
+        under the strongest disturbances."""
+        d = float(np.clip(disturbance, 0.0, 1.0))
+        self.speed_range = tuple((1.0 - d) * a + d * b for a, b in zip(self.initial_speed_range, self.final_speed_range))
 
     def reset(self, ids: np.ndarray) -> None:
         self.u[ids] = [0.0, 0.0, 0.0, self.spec.stand_height]

@@ -252,9 +252,10 @@ class LmoEnv:
     def set_curriculum_level(self, level: float) -> None:
         """Move the curriculum (curriculum.py) to ``level`` in [0, 2]: the upright assist is 1 - level (down to 0),
         and push strength, upper-body amplitude and payload masses (of envs reset from now on) are level - 1 of
-        their configured ranges (from 0)."""
+        their configured ranges (from 0), as is the narrowing of the goal speeds toward their final range."""
         self.curriculum.level = float(np.clip(level, 0.0, MAX_LEVEL))
         self.upper_body.set_level(self.disturbance)
+        self.commands.set_disturbance(self.disturbance)
 
     @property
     def assist(self) -> float:

@@ -42,7 +42,7 @@ def evaluation_config(cfg: dict, num_envs: int, episode_s: float) -> dict:
     e["episode_length_s"] = float(episode_s)
     e["curriculum"] = fixed_curriculum(MAX_LEVEL)  # no assist (the disturbances are off below)
     e["push"]["enabled"] = False
-    e["commands"]["sampler"]["speed_scale"] = [1.0, 1.0]  # cruise speeds, as deployed
+    e["commands"]["sampler"].update(speed_scale=[1.0, 1.0], final_speed_scale=None)  # cruise speeds, as deployed
     for term in e["randomization"].values():
         term["enabled"] = False
     e["upper_body"]["clip_p"] = 0.0
