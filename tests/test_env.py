@@ -83,6 +83,26 @@ def test_reset_state_is_the_default_pose(cfg):
     assert np.all(env.episode_length_buf == 0)
 
 
+def test_the_centre_of_mass_follows_randomised_masses_and_payloads():
+    """The env's CoM is the robot's true one when its links are 20 % heavier and it carries payloads (MuJoCo's
+    subtree_com divides by the subtree mass that mj_setConst derives: a stale one puts it 20 % too high here)."""
+    cfg = load_config("env", ["env.threads=1", "env.randomization.link_masses.scale=[1.2,1.2]",
+                              "env.randomization.payloads.probability=1.0", "env.randomization.payloads.hand_kg=[1.0,1.0]",
+                              "env.randomization.payloads.torso_kg=[3.0,3.0]"])
+    env = LmoEnv(cfg, num_envs=2, seed=0)
+    env.set_curriculum_level(2.0)  # full payloads
+    env.reset()
+    mass, xipos = env.batch.expanded("body_mass"), env.batch.bind("xipos")
+    robot = mass[0] > 0
+    true = np.einsum("nb,nbk->nk", mass[:, robot], xipos[:, robot]) / mass[:, robot].sum(axis=1, keepdims=True)
+    assert mass[0, robot].sum() > 1.2 * env.robot.model.body_mass.sum()  # the heavier robot with its payloads
+    np.testing.assert_allclose(env.state.com, true, atol=1e-9)
+    env.set_payload(np.array([1]), np.zeros((1, 3)))  # a payload changed mid-episode (evaluation) is followed too
+    env.batch.forward()
+    true1 = (mass[1, robot, None] * xipos[1, robot]).sum(axis=0) / mass[1, robot].sum()
+    np.testing.assert_allclose(env.batch.bind("subtree_com")[1, env.robot.pelvis_body_id], true1, atol=1e-9)
+
+
 @pytest.mark.parametrize("history", [0, 5])
 def test_schema_sizes_and_history_order(history):
     cfg = load_config("env", ["env.threads=1", f"env.short_history_length={history}", "env.observation_noise=false",

@@ -412,6 +412,18 @@ def test_sim_pd_is_the_exports_explicit_clipped_law(exports):
     assert np.abs(w.tau).max() > 1.0
 
 
+def test_sim_centre_of_mass_follows_the_payloads(exports):
+    """With payloads in the hands and on the torso the sim's CoM (the sway metric) is the true one."""
+    import mujoco  # noqa: PLC0415
+
+    w = World(load_facts(exports["student"]), PROJECT_ROOT / "assets" / "scene_flat.xml", Physics())
+    w.set_payload(np.array([1.0, 1.0, 3.0]))
+    mujoco.mj_forward(w.model, w.data)
+    m = w.model.body_mass[w.robot_body]
+    true = (m[:, None] * w.data.xipos[w.robot_body]).sum(axis=0) / m.sum()
+    np.testing.assert_allclose(w.data.subtree_com[w.root_body], true, atol=1e-9)
+
+
 def test_keyboard_planner_sets_flags_height_and_arms(exports):
     spec = load_facts(exports["student"]).spec
     k = KeyPlanner(spec)

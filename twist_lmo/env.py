@@ -337,7 +337,10 @@ class LmoEnv:
         return np.stack([self._row_rngs[i].uniform(-1.0, 1.0, size) for i in ids])
 
     def _apply_model_context(self, ids: np.ndarray) -> None:
-        """Write the sampled masses, payloads and gains of these envs into their per-sim model fields."""
+        """Write the sampled masses, payloads and gains of these envs into their per-sim model fields, and re-derive
+        the model constants that follow from masses and the torso's CoM (mj_setConst): without that, MuJoCo's
+        ``subtree_com`` divides the true mass moment by the nominal mass, and the CoM reads 10 % off the world
+        origin's distance under a 10 % heavier robot."""
         r, ctx = self.robot, self.events.context
         mass = self._nominal_mass[None, :] * self.events.mass_scale[ids, None]
         mass[:, 0] = 0.0  # world
@@ -351,6 +354,7 @@ class LmoEnv:
         bias[:, r.actuator_ids, 1] = -kp
         bias[:, r.actuator_ids, 2] = -kd
         self._gainprm[ids], self._biasprm[ids] = gain, bias
+        self.batch.set_const(ids)  # keeps each sim's state (qpos, qvel)
 
     # ------------------------------------------------------------------------------------------------------
     def step(self, actions: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray, dict]:

@@ -264,6 +264,9 @@ class World:
         mass = self.nominal_mass.copy()
         np.add.at(mass, self.payload_bodies, kg)
         self.model.body_mass[:] = np.maximum(mass, 1e-6 * (self.nominal_mass > 0))
+        # re-derive the mass constants (subtree masses, which subtree_com divides by) on a scratch data: mj_setConst
+        # moves the data it is given to qpos0
+        mujoco.mj_setConst(self.model, mujoco.MjData(self.model))
         self.payload = kg.copy()
 
     def step(self, leg_targets: np.ndarray, upper_targets: np.ndarray, wrench: np.ndarray, sample_every: int = 0) -> list:
