@@ -61,6 +61,13 @@ def test_a_compiled_run_saves_plain_modules_and_resumes():
     assert max(checkpoints(d)) == 1
 
 
+def test_the_wall_clock_stops_a_run_after_its_last_iteration_is_saved_and_logged():
+    assert train.main(["tiny_clock", "cpu", *TINY, "train.max_iterations=50", "train.max_minutes=1e-6", "--fresh"]) == 0
+    d = run_dir("tiny_clock")
+    assert sorted(checkpoints(d)) == [0]
+    assert [r["iteration"] for r in progress_rows(d)] == ["0"]
+
+
 def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
     assert train.main(["tiny_a", "cpu", *TINY, "train.max_iterations=2", "--fresh"]) == 0
     d = run_dir("tiny_a")
@@ -78,6 +85,9 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
     assert max(checkpoints(d)) == 3
     rows = progress_rows(d)
     assert [r["iteration"] for r in rows] == ["0", "1", "2", "3"]
+    # a fresh start with a mistyped override is refused before the run is deleted
+    assert train.main(["tiny_a", "cpu", "env.no_such_key=1", "--fresh"]) == 2
+    assert max(checkpoints(d)) == 3
     steps = [int(r["env_steps"]) for r in rows]
     assert steps == [steps[0] * (k + 1) for k in range(4)], steps  # the resumed curve goes on counting env steps
     suite = tmp_path / "tiny.yaml"

@@ -25,7 +25,7 @@ from twist_lmo.runs import save_checkpoint
 
 
 class StopTraining(Exception):
-    """Raised from an iteration callback to end ``learn`` after a checkpoint was written."""
+    """Raised once the iteration is logged to end ``learn`` after a checkpoint was written."""
 
 
 class CompactLogger(Logger):
@@ -37,6 +37,7 @@ class CompactLogger(Logger):
         self.csv_path = csv_path
         self.term_names = term_names
         self.clock = clock  # () -> (elapsed_s, limit_s)
+        self.stop_after_log: str | None = None  # set by the runner's callback: the reason to stop once this iteration is logged
         self.curriculum = curriculum  # () -> tracking ratios, assist and disturbance of the iteration
         self.columns = ["iteration", "elapsed_s", "env_steps", "steps_per_s", "mean_return", "mean_episode_length", "fell"]
         self.columns += list(curriculum())
@@ -53,6 +54,11 @@ class CompactLogger(Logger):
         return {k: sum(v) / len(v) for k, v in sums.items()}
 
     def log(self, it, start_it, total_it, collect_time, learn_time, loss_dict, stats_dict, **kw) -> None:
+        self._log_iteration(it, start_it, total_it, collect_time, learn_time, loss_dict, stats_dict, **kw)
+        if self.stop_after_log:
+            raise StopTraining(self.stop_after_log)
+
+    def _log_iteration(self, it, start_it, total_it, collect_time, learn_time, loss_dict, stats_dict, **kw) -> None:
         extras = self._extras_means()
         with contextlib.redirect_stdout(io.StringIO()):
             super().log(it, start_it, total_it, collect_time, learn_time, loss_dict, stats_dict, **kw)
@@ -127,13 +133,17 @@ class LmoRunner(OnPolicyRunner):
                 fn(self, it)
         if self.max_seconds is not None and elapsed >= self.max_seconds:
             self.save(str(Path(self.logger.log_dir) / f"model_{it}.pt"))
-            raise StopTraining(f"wall-clock limit of {self.max_seconds / 60:.1f} min reached at iteration {it}")
+            self.logger.stop_after_log = f"wall-clock limit of {self.max_seconds / 60:.1f} min reached at iteration {it}"
+
+    def iterations_done(self) -> int:
+        """Iterations trained so far, a resumed run's from its checkpoint on."""
+        return self.current_learning_iteration + 1 if self.current_learning_iteration is not None else 0
 
     def learn_until_done(self, num_iterations: int) -> str:
         """Train until the iteration count or the wall clock ends it. Every session of a run, a resumed one too,
         starts its robots at random points of their episodes: a resumed run's env is new, and with every robot
         at step 0 its timeouts would come in one wave each episode length (t21's resume: all 512 at once)."""
-        self.total_iterations = (self.current_learning_iteration or 0) + num_iterations
+        self.total_iterations = self.iterations_done() + num_iterations
         try:
             self.learn(num_iterations, init_at_random_ep_len=True)
         except StopTraining as stop:

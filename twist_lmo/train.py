@@ -33,8 +33,11 @@ def check_device(device: str) -> str:
 def resolve_run_config(expid: str, cfg_name: str, overrides: list[str], fresh: bool) -> tuple[dict, bool]:
     """The config of a new run, or of the run being resumed (plus overrides). Returns (cfg, resuming)."""
     d = run_dir(expid)
-    if fresh and d.exists():
-        shutil.rmtree(d)
+    if fresh:
+        cfg = load_config(cfg_name, overrides)  # a bad override is refused before the old run is deleted
+        if d.exists():
+            shutil.rmtree(d)
+        return cfg, False
     if d.exists() and checkpoints(d) and (d / "config.yaml").is_file():
         cfg = load_run_config(d)
         for o in overrides:
@@ -90,8 +93,7 @@ def prepare_run(runner: LmoRunner, cfg: dict, expid: str, device: str, resuming:
 
         evaluate = periodic_evaluation(cfg, expid, device)
         runner.periodic.append((every, wrap_eval(evaluate) if wrap_eval else evaluate))
-    done = runner.current_learning_iteration + 1 if runner.current_learning_iteration is not None else 0
-    return max(int(cfg["train"]["max_iterations"]) - done, 0)
+    return max(int(cfg["train"]["max_iterations"]) - runner.iterations_done(), 0)
 
 
 def parse_stage_args(prog: str, doc: str, argv: list[str] | None, positionals: tuple[str, ...] = (), **extra):
