@@ -1,5 +1,7 @@
 """The batched LMO env on the real model: determinism, partial resets, schema, terminations, time-outs."""
 
+import inspect
+
 import numpy as np
 import pytest
 
@@ -75,6 +77,45 @@ def test_a_row_seeded_env_runs_the_same_whatever_its_batch_mates():
     assert np.abs(runs[0][1:] - runs[0][:-1]).max() > 0  # the noise is on: something to compare
     with pytest.raises(ValueError, match="row_seeds has 2 seeds for 3 envs"):
         LmoEnv(cfg, num_envs=3, row_seeds=[1, 2])
+
+
+def test_a_batch_mates_reset_keeps_the_step_events_of_the_others():
+    """Touchdowns, contacts, air time and finite differences of a step survive the re-read after another env's reset
+    (evaluation counts touchdowns from them, and a row must not depend on its batch mates)."""
+    from twist_lmo.env import STEP_EVENT_FIELDS
+
+    cfg = load_config("env", ["env.threads=1", "env.push.enabled=false"])
+    for term in cfg["env"]["randomization"].values():
+        term["enabled"] = False
+    envs = [LmoEnv(cfg, num_envs=2, seed=0, row_seeds=[5, 7]) for _ in range(2)]
+    for env in envs:
+        env.commands.set_external(np.arange(2), np.array([[1.0, 0.0, 0.0, 0.78]] * 2))
+        env.upper_body.set_external(np.arange(2), np.zeros((2, 11)))
+    quiet, reset = envs
+    moved = 0
+    for k in range(40):
+        if k % 10 == 9:  # env 0 of one batch times out on the next step
+            reset.episode_length_buf[0] = reset.max_episode_length - 1
+        _, _, dones_q, _ = quiet.step(np.full((2, 12), 0.1))
+        _, _, dones_r, _ = reset.step(np.full((2, 12), 0.1))
+        assert not dones_q[1] and not dones_r[1]
+        if dones_r[0]:
+            moved += int(np.abs(quiet.state.foot_vel[1]).max() > 0)
+        for name in STEP_EVENT_FIELDS:
+            np.testing.assert_array_equal(getattr(reset.state, name)[1], getattr(quiet.state, name)[1], err_msg=f"tick {k}: {name}")
+    assert moved == 4  # at every reset of its batch mate env 1 was stepping: something to keep
+
+
+def test_a_term_without_its_parameters_uses_the_functions_defaults():
+    """An action delay switched on without ``steps`` draws from the function's default range, and the env's delay
+    buffer is sized from that same default (not from one of its own)."""
+    from twist_lmo.mdp import events
+
+    cfg = load_config("env", ["env.threads=1", "env.randomization.action_delay={enabled: true}"])
+    env = LmoEnv(cfg, num_envs=64, seed=0)
+    default_steps = inspect.signature(events.action_delay).parameters["steps"].default
+    assert env.max_delay == default_steps[1] and env.events.context["action_delay"].max() == default_steps[1]
+    env.step(np.zeros((64, 12)))
 
 
 def test_reset_state_is_the_default_pose(cfg):

@@ -333,7 +333,7 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
     resets, envelope, odometry_speed, stance_speed, leads = 0, 0.0, 0.0, 0.0, {}
     for k in range(150):
         env.commands.set_external(np.array([0, 1]), walk if k < 100 else stop)  # each tick: a robot reset by a fall walks on
-        if k in (100, 101):  # robot 1's goal lead as it walked, and after its stop
+        if k in (101, 102):  # robot 1's goal lead in the frame that shows its stop, and in the next
             leads[k] = env.state.odometry_position_error[1, 0]
         s = env.state
         priv = np.concatenate([obs_terms.TERMS[t.name][0](s) for t in priv_terms], axis=1) if ctl.policy.needs_privileged else None
@@ -358,7 +358,7 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
     assert resets >= 1
     assert odometry_speed > 0.1 and stance_speed > 0.05  # the walking robot's odometry velocities were in the frames compared (where observed)
     if env.command_spec.stop_goal == "braking":  # the stop's cap was in the frames compared
-        assert leads[100] > 0.25 and leads[101] < 0.1
+        assert leads[101] > 0.25 and leads[102] < 0.1  # as in training: the cap acts on the reference the stop shaped
     assert envelope == 1.0 and np.ptp(ctl.gait_prior.leg_offsets(np.linspace(0, 1, 5), np.ones(5))) > 0.3
     # single-robot form: 1-D inputs give 1-D targets
     one = LmoController.load(d)

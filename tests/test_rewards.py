@@ -129,3 +129,8 @@ def test_a_term_may_enter_twice_under_another_name_with_its_own_parameters():
     assert np.all(R.track_heading_exp(off, sigma=0.1) < R.track_heading_exp(off, sigma=0.3))
     with pytest.raises(ConfigError, match=r"env.rewards.track_heading_fine.term': unknown term 'track_bogus'"):
         LmoEnv(load_config("env", ["env.threads=1", "env.rewards.track_heading_fine={term: track_bogus}"]), num_envs=2)
+
+
+def test_joint_deviation_over_no_joints_is_zero(base_state):
+    s, _ = base_state
+    np.testing.assert_array_equal(R.joint_deviation_l1(s, joints=()), np.zeros(4))

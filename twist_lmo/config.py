@@ -129,8 +129,3 @@ def require_range(cfg: dict, key: str, lower: float | None = None, upper: float 
     if (lower is not None and lo < lower) or (upper is not None and hi > upper):
         raise ConfigError(f"config key '{key}' = {value} must lie within [{lower}, {upper}]")
     return lo, hi
-
-
-def dump(cfg: dict, path: str | Path) -> None:
-    with open(path, "w") as f:
-        yaml.safe_dump(cfg, f, sort_keys=False)

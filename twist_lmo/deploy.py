@@ -170,7 +170,7 @@ def read_metadata(directory: str | Path) -> dict:
 
 
 def verify_file(directory: str | Path, name: str, meta: dict) -> Path:
-    """The model file ``name`` of an export, refused unless its SHA-256 and size are those in the metadata."""
+    """The model file ``name`` of an export, refused unless its SHA-256 is the one in the metadata."""
     path = Path(directory) / name
     if not path.is_file():
         raise DeployError(f"{path} is missing (the export is incomplete)")
@@ -464,6 +464,7 @@ class LmoController:
         self.batch = int(batch)
         self.state = step.initial_state(self.batch)
         self.reference = np.zeros((self.batch, 4))
+        self.reference_command = np.zeros((self.batch, 4))  # the command that shaped ``reference`` (its stop flags)
         self.heading_goal = np.zeros(self.batch)
         self.odometry_xy = np.zeros((self.batch, 2))
         self.odometry_goal = np.zeros((self.batch, 2))
@@ -496,14 +497,16 @@ class LmoController:
         action, zero state."""
         m = np.ones(self.batch, bool) if mask is None else np.asarray(mask, bool).reshape(self.batch)
         self.reference[m] = [0.0, 0.0, 0.0, self.spec.stand_height]
+        self.reference_command[m] = [0.0, 0.0, 0.0, self.spec.stand_height]
         self.phase[m] = 0.0
         self.envelope[m] = 0.0
         self.last_action[m] = 0.0
         self.first[m] = True
         self.state[m] = 0.0
 
-    def _advance_odometry(self, foot_rel, yaw: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One tick of the leg odometry and its position goal (whose lead the tick's command ``u`` may cap on a stop);
+    def _advance_odometry(self, foot_rel, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One tick of the leg odometry and its position goal (which integrates the previous tick's reference, its lead
+        capped on a stop by the flags of the command that shaped it, as in training);
         returns goal minus odometry, the odometry's velocity over the tick and its mean over the last stance, all in
         the heading frame."""
         if foot_rel is None:
@@ -524,7 +527,7 @@ class LmoController:
         stance_vel = self.odometry_window.advance(odometry_xy)
         self.prev_foot_rel = rel.copy()
         velocity = np.where(first[:, None], 0.0, self.reference[:, :2])
-        self.odometry_goal, error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, velocity, u, self.spec)
+        self.odometry_goal, error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, velocity, self.reference_command, self.spec)
         return rotate_planar(error, -yaw), rotate_planar(odometry_vel, -yaw), rotate_planar(stance_vel, -yaw)
 
     def _rows(self, x, size: int, what: str) -> np.ndarray:
@@ -552,10 +555,11 @@ class LmoController:
             _, heading_error = advance_heading_goal(self.heading_goal, yaw, np.where(self.first, 0.0, self.reference[:, 2]), self.spec)
             self.heading_goal = yaw + heading_error  # (the goal integrates the reference of the previous tick, as in training)
         if self.needs_odometry:
-            odometry_error, odometry_vel, odometry_stance_vel = self._advance_odometry(foot_rel, yaw, u)
+            odometry_error, odometry_vel, odometry_stance_vel = self._advance_odometry(foot_rel, yaw)
         # robots past their first tick advance the clock and shape the reference (np.where: cheaper than masks here)
         self.phase = np.where(self.first, self.phase, np.mod(self.phase + self.dt / self.gait_period, 1.0))
         self.reference = np.where(self.first[:, None], self.reference, shape_reference(self.reference, u, self.spec))
+        self.reference_command = np.where(self.first[:, None], self.reference_command, u)
         self.first[:] = False
         angle = 2 * np.pi * self.phase[:, None]
         parts = {

@@ -36,6 +36,7 @@ from twist_lmo.schema import ObsGroup, ObsSchema, ObsTerm, SchemaMismatch
 from twist_lmo.upper_body import UpperBodyStream
 
 CONTACT_FORCE_N = 5.0  # a foot touches the ground above this normal force
+STEP_EVENT_FIELDS = ("first_contact", "touchdown", "feet_air_time", "foot_vel", "joint_acc")  # State fields of a step's own read
 _TERM_KEYS = {"scale", "noise", "clip"}
 
 
@@ -101,11 +102,13 @@ def _weighted_terms(section: dict, registry: dict, key: str) -> list[tuple[str, 
         weight = tcfg.pop("weight", 1.0)
         if not isinstance(weight, (int, float)):
             raise ConfigError(f"config key '{key}.{name}.weight' must be a number, got {weight!r}")
-        accepted = set(inspect.signature(registry[fn_name]).parameters) - {"s", "ctx", "ids", "rng"}
+        signature = inspect.signature(registry[fn_name]).parameters
+        accepted = set(signature) - {"s", "ctx", "ids", "rng"}
         unknown = set(tcfg) - accepted
         if unknown:
             raise ConfigError(f"config key '{key}.{name}' has unknown parameters {sorted(unknown)} (accepted: {sorted(accepted)})")
-        out.append((name, registry[fn_name], float(weight), tcfg))
+        defaults = {k: signature[k].default for k in accepted if signature[k].default is not inspect.Parameter.empty}
+        out.append((name, registry[fn_name], float(weight), defaults | tcfg))  # resolved: what the term will use
     return out
 
 
@@ -205,8 +208,8 @@ class LmoEnv:
     def _build_buffers(self) -> None:
         n, a, j = self.num_envs, self.num_actions, self.robot.num_joints
         pol = self.schema["policy"]
-        self.max_delay = max([int(p.get("steps", (0, 0))[1]) for name, _, _, p in self.event_terms if name == "action_delay"] + [0])
-        self.max_lag = max([int(p.get("steps", (0, 0))[1]) for name, _, _, p in self.event_terms if name == "sensor_lag"] + [0])
+        self.max_delay = max([int(p["steps"][1]) for name, _, _, p in self.event_terms if name == "action_delay"] + [0])
+        self.max_lag = max([int(p["steps"][1]) for name, _, _, p in self.event_terms if name == "sensor_lag"] + [0])
         self.action_history = np.zeros((n, self.max_delay + 1, a))  # newest first
         self.frame_lag = np.zeros((n, self.max_lag + 1, pol.frame_size))  # raw frames, newest first
         self.history = np.zeros((n, pol.history_length + 1, pol.frame_size))  # scaled, oldest first
@@ -250,9 +253,9 @@ class LmoEnv:
 
     # ------------------------------------------------------------------------------------------------------
     def set_curriculum_level(self, level: float) -> None:
-        """Move the curriculum (curriculum.py) to ``level`` in [0, 2]: the upright assist is 1 - level (down to 0),
-        and push strength, upper-body amplitude and payload masses (of envs reset from now on) are level - 1 of
-        their configured ranges (from 0), as is the narrowing of the goal speeds toward their final range."""
+        """Move the curriculum (curriculum.py) to ``level`` in [0, 2]: the upright assist is 1 - level (down to 0);
+        push strength, upper-body amplitude and the narrowing of the goal speeds toward their final range are level - 1
+        of their configured ranges from now on, payload masses from each env's next reset."""
         self.curriculum.level = float(np.clip(level, 0.0, MAX_LEVEL))
         self.upper_body.set_level(self.disturbance)
         self.commands.set_disturbance(self.disturbance)
@@ -405,7 +408,7 @@ class LmoEnv:
         if len(done_ids):
             extras["terminal_state"] = s  # the state the ended envs reached, before their reset
             self._reset_envs(done_ids)
-            s = self._read_state(advance=False)
+            s = self._kept_step_events(self._read_state(advance=False), s, dones)
         else:
             s.command, s.reference = self.commands.u.copy(), self.reference.copy()
         self.state = s
@@ -465,6 +468,15 @@ class LmoEnv:
         log["Episode_Termination/fell"] = float(np.mean(terminated[done_ids]))
         return log
 
+    @staticmethod
+    def _kept_step_events(fresh: State, stepped: State, reset: np.ndarray) -> State:
+        """The re-read after resets, with what only the step's own read measures (touchdowns, contacts made, air time,
+        finite differences) kept for the envs that did not reset: a batch mate's reset must not erase them."""
+        kept = ~reset
+        for name in STEP_EVENT_FIELDS:
+            getattr(fresh, name)[kept] = getattr(stepped, name)[kept]
+        return fresh
+
     # ------------------------------------------------------------------------------------------------------
     def _read_state(self, advance: bool = True) -> State:
         """Read the batch into a State. ``advance`` moves the per-step trackers (air time, finite differences);
@@ -501,14 +513,15 @@ class LmoEnv:
         if advance:  # the goals integrate the reference that was in effect during this step
             spec = self.command_spec
             self.heading_goal, heading_error = advance_heading_goal(self.heading_goal, yaw, self.reference[:, 2], spec)
-            self.position_goal, position_error = advance_position_goal(self.position_goal, xy, self.heading_goal, self.reference[:, :2], self.commands.u, spec)
+            flags = self.state.command  # the command that shaped this step's reference (as the controller's goal sees it)
+            self.position_goal, position_error = advance_position_goal(self.position_goal, xy, self.heading_goal, self.reference[:, :2], flags, spec)
             foot_rel = foot_pos - qpos[:, None, 0:3]
             odometry_xy = odometry.advance(self.odometry_xy, self.prev_foot_rel, foot_rel, reference_at_rest(self.reference))
             self.odometry_vel = (odometry_xy - self.odometry_xy) / self.dt
             self.odometry_xy = odometry_xy
             self.odometry_stance_vel = self.odometry_window.advance(odometry_xy)
             self.prev_foot_rel = foot_rel
-            self.odometry_goal, odometry_error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, self.reference[:, :2], self.commands.u, spec)
+            self.odometry_goal, odometry_error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, self.reference[:, :2], flags, spec)
         else:
             heading_error, position_error = wrap_angle(self.heading_goal - yaw), self.position_goal - xy
             odometry_error = self.odometry_goal - self.odometry_xy

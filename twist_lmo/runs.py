@@ -10,13 +10,13 @@ import json
 import os
 import re
 import subprocess
-import tempfile
 from pathlib import Path
 
 import torch
 import yaml
 
 from twist_lmo.config import PROJECT_ROOT
+from twist_lmo.files import atomic_write_bytes, write_text
 from twist_lmo.schema import ObsSchema
 
 LOGS_DIR = Path(os.environ.get("TWIST_LMO_LOGS", PROJECT_ROOT / "logs"))
@@ -67,22 +67,6 @@ def checkpoint_path(d: Path, iteration: int | None = None) -> Path:
     return ckpts[iteration]
 
 
-def atomic_write_bytes(path: Path, write) -> None:
-    """Call ``write(file)`` on a temp file next to ``path``, then rename it into place."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def save_checkpoint(obj: dict, path: Path) -> None:
     atomic_write_bytes(path, lambda f: torch.save(obj, f))
 
@@ -95,10 +79,6 @@ def load_checkpoint(path: Path, map_location: str = "cpu") -> dict:
     if not isinstance(data, dict) or "actor_state_dict" not in data:
         raise RunError(f"checkpoint {path} is not a twist_lmo checkpoint (no actor_state_dict)")
     return data
-
-
-def write_text(path: Path, text: str) -> None:
-    atomic_write_bytes(path, lambda f: f.write(text.encode()))
 
 
 def save_run_files(d: Path, cfg: dict, schema: ObsSchema) -> None:

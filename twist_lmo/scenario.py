@@ -21,8 +21,8 @@ from twist_lmo.suite import Scenario
 from twist_lmo.upper_body import CLIP_DURATIONS, CLIP_NAMES, clip_pose, interpolate_clips
 
 SETTLE_SPEED = 0.05  # m/s and rad/s below which the robot counts as still
-# one row per tick (ScenarioPlayer.samples; ``trace_rows`` adds the primitive): the robot after the tick, world frame,
-# and what the planner had sent and shaped for it
+# one row per tick (ScenarioPlayer.samples; ``trace_rows`` adds the primitive): the robot after the tick (world frame;
+# goal_error_x/y in the heading frame) and what the planner had sent and shaped for it
 SAMPLE_COLUMNS = ("t", "x", "y", "yaw", "planar_speed", "yaw_rate", "height", "com_x", "com_y", "torso_ang_vel",
                   "touchdowns", "at_rest", "flags_zero", "odometry_x", "odometry_y", "u_x", "u_y", "u_yaw", "u_height",
                   "ref_vx", "ref_vy", "ref_wz", "ref_height", "past_goal_m", "past_goal_rad", "goal_error_x",

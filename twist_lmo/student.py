@@ -305,13 +305,14 @@ def check_teacher_compatible(cfg: dict, schema: ObsSchema, teacher: Teacher) -> 
     if schema.meta.get("num_actions") != tschema.meta.get("num_actions"):
         problems.append(f"action set: {schema.meta.get('num_actions')} actions here, {tschema.meta.get('num_actions')} in the teacher")
     else:
-        try:
-            mine = Robot.load(se["mjcf"]).describe()["action_joint_names"]
-            theirs = Robot.load(te["mjcf"]).describe()["action_joint_names"]
-            if mine != theirs:
-                problems.append(f"action set: actuated joints {mine} here, {theirs} in the teacher")
-        except (ConfigError, ValueError, OSError) as e:
-            problems.append(f"robot/mjcf: cannot load the teacher's model {te['mjcf']!r}: {e}")
+        joints = []
+        for whose, mjcf in (("this run's", se["mjcf"]), ("the teacher's", te["mjcf"])):
+            try:
+                joints.append(Robot.load(mjcf).describe()["action_joint_names"])
+            except (ConfigError, ValueError, OSError) as e:
+                problems.append(f"robot/mjcf: cannot load {whose} model {mjcf!r}: {e}")
+        if len(joints) == 2 and joints[0] != joints[1]:
+            problems.append(f"action set: actuated joints {joints[0]} here, {joints[1]} in the teacher")
     for key in ("action_scale", "action_clip", "decimation"):
         if se[key] != te[key]:
             what = "control rate" if key == "decimation" else "action set"

@@ -33,6 +33,7 @@ from tensordict import TensorDict
 
 from twist_lmo.config import ConfigError
 from twist_lmo.estimator import ESTIMATE_TARGET
+from twist_lmo.files import atomic_write_bytes
 from twist_lmo.mdp.symmetry import mirror_augment
 
 TEACHER_ACTION = "teacher_action"
@@ -563,8 +564,6 @@ class DAgger:
         return bool(load_cfg.get("iteration", False))
 
     def save_dataset(self, path: Path) -> None:
-        from twist_lmo.runs import atomic_write_bytes  # noqa: PLC0415
-
         state = self.dataset.state_dict()
         atomic_write_bytes(Path(path), lambda f: torch.save(state, f))
 

@@ -25,7 +25,7 @@ def _joint_index(names) -> np.ndarray:
     unknown = [n for n in names if n not in JOINTS]
     if unknown:
         raise ValueError(f"unknown joint names {unknown}")
-    return np.array([JOINTS.index(n) for n in names])
+    return np.array([JOINTS.index(n) for n in names], np.int64)  # (an empty list must still index)
 
 
 # --- task ---------------------------------------------------------------------------------------------------

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from twist_lmo.commands import label_primitive
+from twist_lmo.files import write_text
 from twist_lmo.robot import UPPER_JOINTS
 from twist_lmo.scenario import RobotSample, ScenarioPlayer
 from twist_lmo.sim2sim import protocol as P
@@ -42,13 +43,6 @@ CMD_COLUMNS = (
 
 class SimSilent(RuntimeError):
     pass
-
-
-def write_text(path: Path, text: str) -> None:
-    """Atomic (temp file + rename): a reader never sees half a file (twist_lmo.runs has one too, but imports torch)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def sample_of(st: P.State) -> RobotSample:

@@ -18,15 +18,12 @@ class ControllerError(ValueError):
 
 
 def load_controller(exported: str | Path, backend: str, robot_joint_names, threads: int = 1):
-    """twist_lmo.deploy's controller for this export (``load_controller`` if deploy has it, else LmoController.load)."""
+    """twist_lmo.deploy's controller for this export, its backend running on ``threads`` threads."""
     if backend not in BACKEND_ALIASES:
         raise ControllerError(f"unknown backend '{backend}' (choose onnx or jit)")
     from twist_lmo import deploy  # noqa: PLC0415
 
-    fn = getattr(deploy, "load_controller", None)
-    if fn is not None:
-        return fn(exported, backend=backend, robot_joint_names=list(robot_joint_names))
-    return deploy.LmoController.load(exported, BACKEND_ALIASES[backend], list(robot_joint_names), threads=threads)
+    return deploy.load_controller(exported, backend=BACKEND_ALIASES[backend], robot_joint_names=list(robot_joint_names), threads=threads)
 
 
 def controller_metadata(ctrl) -> dict:
@@ -64,8 +61,8 @@ class Privileged:
         geoms = [g for g in range(m.ngeom) if world.body_foot[m.geom_bodyid[g]] >= 0 and m.geom_contype[g]]
         self.friction = float(m.geom_friction[geoms[0], 0]) if geoms else 1.0
 
-    def __call__(self, u: np.ndarray) -> np.ndarray:
-        """The privileged frame for the coming tick, whose command is ``u`` (4,)."""
+    def __call__(self) -> np.ndarray:
+        """The privileged frame for the coming tick."""
         w = self.world
         d = w.data
         pos, _, rot = w.base()
@@ -74,7 +71,7 @@ class Privileged:
             if name == "base_lin_vel":
                 v = rot.T @ d.qvel[w.root_v : w.root_v + 3]
             elif name == "position_error":
-                v = self._position_error(pos, rot, u)
+                v = self._position_error(pos, rot)
             elif name == "base_height":
                 v = pos[2:3]
             elif name == "foot_contact_forces":
@@ -97,7 +94,7 @@ class Privileged:
             parts.append(v)
         return np.concatenate(parts) if parts else np.zeros(0)
 
-    def _position_error(self, pos: np.ndarray, rot: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def _position_error(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
         """The position goal (commands.advance_position_goal) minus the base, heading frame; restarts at the base
         on the controller's first tick after a reset."""
         from twist_lmo.commands import advance_position_goal, rotate_planar, yaw_of  # noqa: PLC0415
@@ -108,5 +105,5 @@ class Privileged:
             self.position_goal = xy.copy()
             error = np.zeros((1, 2))
         else:
-            self.position_goal, error = advance_position_goal(self.position_goal, xy, c.heading_goal, c.reference[:, :2], np.asarray(u, float)[None], c.spec)
+            self.position_goal, error = advance_position_goal(self.position_goal, xy, c.heading_goal, c.reference[:, :2], c.reference_command, c.spec)
         return rotate_planar(error, -yaw_of(rot)[None])[0]

@@ -133,7 +133,7 @@ def text(msg: dict, key: str, values: tuple[str, ...] | None = None, pattern: re
     if values is not None:
         if x not in values:
             raise Invalid("bad_value", f"'{key}' = {x[:40]!r} not one of {', '.join(values)}")
-    elif not pattern.match(x):
+    elif not pattern.fullmatch(x):  # (match would let a final newline past the $)
         raise Invalid("bad_value", f"'{key}' must match {pattern.pattern}")
     return x
 

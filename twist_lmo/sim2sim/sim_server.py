@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from twist_lmo.config import PROJECT_ROOT
+from twist_lmo.files import write_text
 from twist_lmo.sim2sim import protocol as P
 from twist_lmo.sim2sim.controller import ControllerError, Privileged, controller_metadata, load_controller, privileged_terms
 from twist_lmo.sim2sim.metadata import MetadataError, load_facts
@@ -331,7 +332,7 @@ class Robot:
             age_ms = math.nan if cmd is None else (self._clock() - (cmd.t if self.realtime else cmd.sim_t)) * 1e3
         w = self.world
         w.set_payload(self.payload)
-        priv = self.privileged(u) if self.privileged is not None else None
+        priv = self.privileged() if self.privileged is not None else None
         gyro, grav, q, dq, yaw, foot_rel = self.sensors()
         t1 = time.perf_counter()
         if self.args.drop_action > 0 and self.rng.random() < self.args.drop_action:
@@ -763,7 +764,7 @@ def main(argv: list[str] | None = None) -> int:
             robots[0].video.save(out / "video.gif" if out else None, log)
         ticks.close()
         if out:
-            (out / "sim_summary.json").write_text(json.dumps(server.summary(), indent=1))
+            write_text(out / "sim_summary.json", json.dumps(server.summary(), indent=1))
         link.close()
     s = server.summary()
     log(f"done: {s['counts']['ticks']} ticks, {s['sim_s']} s simulated in {s['wall_s']} s (x{s['realtime_factor']}), "
