@@ -38,8 +38,10 @@ env:
     height_range: [0.62, 0.78]      # squat .. stand pelvis height, m
     height_rate: 0.15               # m/s
     goal_leash: {position: 0.5, heading: 0.5}   # m, rad: the most the integrated goals lead the robot
-    stop_goal: lead                 # on a stop the position goal keeps its lead (lead) or leads by at most the distance
-                                    #   the reference has left to brake (braking; twist_lmo/commands.py)
+    stop_goal: braking              # on a stop the position goal leads by at most the distance the reference has left to
+                                    #   brake (braking; twist_lmo/commands.py) or keeps its lead (lead, until session 21):
+                                    #   t37 with it and the true CoM 60 of 70 lmo_basic runs in 60 min, t31 (lead) 56;
+                                    #   students: s30 58, s29 (lead) 49 (docs/teacher.md, docs/student.md)
     sampler:
       segment_s: [1.5, 5.0]
       stand_p: 0.15

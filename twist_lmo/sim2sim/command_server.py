@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import os
 import random
@@ -240,10 +241,12 @@ class Lane(Planner):
         if st.tick <= self.last_tick:
             return
         gap = st.tick - self.last_tick - 1
-        if gap > 0:  # states lost (e.g. a Redis restart): keep the planner's clock on the sim's
-            self.states_missed += gap
-        for _ in range(gap + 1):
-            self.player.observe(sample_of(st))
+        sample = sample_of(st)
+        if gap > 0:  # states lost (e.g. a Redis restart): keep the planner's clock on the sim's, with this state's pose
+            self.states_missed += gap  # and no touchdowns for the lost ticks (this one's are its own)
+            for _ in range(gap):
+                self.player.observe(dataclasses.replace(sample, touchdowns=0))
+        self.player.observe(sample)
         self.last_tick = st.tick
         self.last = st
         if st.fallback is not None:
