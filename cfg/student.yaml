@@ -6,6 +6,11 @@ base: teacher
 
 env:
   short_history_length: 5           # past policy frames the student sees (the teacher's own view is rebuilt for it)
+  commands:
+    stop_goal: braking              # a stop caps the position goal's lead at the braking distance, for the teacher's
+                                    #   privileged goal and the student's odometry goal alike (docs/commands.md): s30 from
+                                    #   t31 with it 58 of 70 lmo_basic runs, s29 without 49 (docs/student.md, session 20);
+                                    #   here because a student's env is its teacher's saved one (a lead teacher's too)
   observations:
     policy:                         # added after the teacher's policy terms; the teacher's view leaves it out
       odometry_position_error: {noise: 0.02}   # the position goal against the leg odometry (docs/commands.md): a
