@@ -275,9 +275,13 @@ class LmoEnv:
         return self.curriculum.level
 
     def set_payload(self, ids: np.ndarray, payload: np.ndarray) -> None:
-        """Set [left hand, right hand, torso] payload masses (kg) of these envs now."""
-        self.events.context["payload"][ids] = payload
-        self._apply_model_context(np.asarray(ids, np.int64))
+        """Set [left hand, right hand, torso] payload masses (kg) of these envs now. Evaluation sets every row's each
+        tick: only rows whose payload changes are rewritten (and their mass constants re-derived)."""
+        ids, payload = np.asarray(ids, np.int64), np.asarray(payload, float).reshape(-1, 3)
+        changed = np.any(self.events.context["payload"][ids] != payload, axis=1)
+        if changed.any():
+            self.events.context["payload"][ids[changed]] = payload[changed]
+            self._apply_model_context(ids[changed])
 
     def set_wrench(self, ids: np.ndarray, body_id: int, wrench: np.ndarray) -> None:
         """External [force (3), torque (3)] on a body, world frame, held until changed."""
