@@ -27,10 +27,10 @@ from tensordict import TensorDict
 from twist_lmo import runs
 from twist_lmo.config import PROJECT_ROOT, ConfigError
 from twist_lmo.env import command_spec
-from twist_lmo.eval import DEFAULT_SUITES, run_suites, runs_passed
+from twist_lmo.eval import run_suites, runs_passed
 from twist_lmo.policy import TrainedActor, load_actor
 from twist_lmo.runs import RunError, load_checkpoint, write_text
-from twist_lmo.suite import SuiteError, load_suite
+from twist_lmo.suite import DEFAULT_SUITES, SuiteError, load_suite
 
 DEFAULT_VARIANTS = ("rlbc-mlp-h0", "rlbc-mlp-h5", "rlbc-mlp-h25", "rlbc-gru-h0", "rlbc-lstm-h0", "dagger-mlp-h5", "distill-mlp-h5")
 _VARIANT = re.compile(r"^(rlbc|dagger|distill)-(mlp|gru|lstm)-h(\d+)$")

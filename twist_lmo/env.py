@@ -31,29 +31,12 @@ from twist_lmo.mdp import observations as obs_terms
 from twist_lmo.mdp import rewards as reward_terms
 from twist_lmo.mdp import terminations as termination_terms
 from twist_lmo.mdp.state import State
-from twist_lmo.robot import Robot
+from twist_lmo.robot import CONTACT_FORCE_N, Robot, quat_to_rot
 from twist_lmo.schema import ObsGroup, ObsSchema, ObsTerm, SchemaMismatch
 from twist_lmo.upper_body import UpperBodyStream
 
-CONTACT_FORCE_N = 5.0  # a foot touches the ground above this normal force
 STEP_EVENT_FIELDS = ("first_contact", "touchdown", "feet_air_time", "foot_vel", "joint_acc")  # State fields of a step's own read
 _TERM_KEYS = {"scale", "noise", "clip"}
-
-
-def quat_to_rot(q: np.ndarray) -> np.ndarray:
-    """(N,4) w x y z → (N,3,3) rotation matrices (body → world)."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    r = np.empty((len(q), 3, 3))
-    r[:, 0, 0] = 1 - 2 * (y * y + z * z)
-    r[:, 0, 1] = 2 * (x * y - w * z)
-    r[:, 0, 2] = 2 * (x * z + w * y)
-    r[:, 1, 0] = 2 * (x * y + w * z)
-    r[:, 1, 1] = 1 - 2 * (x * x + z * z)
-    r[:, 1, 2] = 2 * (y * z - w * x)
-    r[:, 2, 0] = 2 * (x * z - w * y)
-    r[:, 2, 1] = 2 * (y * z + w * x)
-    r[:, 2, 2] = 1 - 2 * (x * x + y * y)
-    return r
 
 
 def command_spec(cfg: dict) -> CommandSpec:
@@ -377,7 +360,7 @@ class LmoEnv:
         ctrl = self._ctrl
         # the prior follows the command the policy observed (an external command set since then takes effect next step)
         observed = self.state
-        self.gait_envelope = self.gait_prior.envelope(self.gait_envelope, is_moving(observed.command, observed.reference), self.dt)
+        self.gait_envelope = self.gait_prior.envelope(self.gait_envelope, observed.command, observed.reference, self.command_spec)
         drop = self.command_spec.stand_height - observed.reference[:, 3]
         prior = self.gait_prior.leg_offsets(self.gait_phase, self.gait_envelope, drop)
         ctrl[:, r.actuator_ids[r.leg_idx]] = control_targets(

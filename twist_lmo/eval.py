@@ -29,9 +29,8 @@ from twist_lmo.mdp import observations as obs_terms
 from twist_lmo.policy import TrainedActor, load_actor
 from twist_lmo.runs import RunError, write_text
 from twist_lmo.scenario import SAMPLE_COLUMNS, RobotSample, ScenarioPlayer
-from twist_lmo.suite import METRICS, Suite, SuiteError, load_suite
+from twist_lmo.suite import DEFAULT_SUITES, METRICS, Suite, SuiteError, load_suite
 
-DEFAULT_SUITES = ("cfg/suites/lmo_basic.yaml", "cfg/suites/wbvla_table3.yaml")
 
 
 def evaluation_config(cfg: dict, num_envs: int, episode_s: float) -> dict:

@@ -28,6 +28,7 @@ UPPER_JOINTS = WAIST_JOINTS + ARM_JOINTS
 JOINTS = LEG_JOINTS + UPPER_JOINTS  # observation order = actuator order = qpos order
 FEET = ("left_foot", "right_foot")
 HANDS = ("left_hand", "right_hand")
+CONTACT_FORCE_N = 5.0  # a foot touches the ground above this normal force (the training env and the sim2sim world)
 
 
 def resolve_path(path: str | Path) -> Path:
@@ -51,6 +52,22 @@ def mjcf_sha256(path: str | Path) -> str:
 
     feed(Path(path))
     return digest.hexdigest()
+
+
+def quat_to_rot(q: np.ndarray) -> np.ndarray:
+    """(N,4) w x y z → (N,3,3) rotation matrices (body → world)."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    r = np.empty((len(q), 3, 3))
+    r[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    r[:, 0, 1] = 2 * (x * y - w * z)
+    r[:, 0, 2] = 2 * (x * z + w * y)
+    r[:, 1, 0] = 2 * (x * y + w * z)
+    r[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    r[:, 1, 2] = 2 * (y * z - w * x)
+    r[:, 2, 0] = 2 * (x * z - w * y)
+    r[:, 2, 1] = 2 * (y * z + w * x)
+    r[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return r
 
 
 @dataclass(frozen=True)

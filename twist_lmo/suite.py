@@ -19,6 +19,7 @@ from twist_lmo.commands import PRIMITIVES, CommandSpec, label_primitive, primiti
 from twist_lmo.config import PROJECT_ROOT
 from twist_lmo.upper_body import CLIP_NAMES
 
+DEFAULT_SUITES = ("cfg/suites/lmo_basic.yaml", "cfg/suites/wbvla_table3.yaml")  # what eval and sim2sim run by default
 METRICS = (
     "position_error_m",
     "position_error_forward_m",

@@ -32,10 +32,9 @@ from twist_lmo.sim2sim import protocol as P
 from twist_lmo.sim2sim.metadata import ExportFacts, MetadataError, load_facts
 from twist_lmo.sim2sim.redis_util import Down, Link, Refused
 from twist_lmo.sim2sim.sim_server import Logger, robot_keys
-from twist_lmo.suite import SuiteError, load_suite
+from twist_lmo.suite import DEFAULT_SUITES, SuiteError, load_suite
 from twist_lmo.upper_body import CLIP_NAMES, clip_pose
 
-DEFAULT_SUITES = ("cfg/suites/lmo_basic.yaml", "cfg/suites/wbvla_table3.yaml")
 CMD_COLUMNS = (
     "suite", "scenario", "seed", "episode", "tick", "t", "state_seq", "fallback", "primitive", "u_x", "u_y", "u_yaw", "u_h",
     "goal_x", "goal_y", "goal_yaw", "x", "y", "yaw", "height", "com_x", "com_y", "torso_w", "touchdowns", "fell",

@@ -21,11 +21,11 @@ from twist_lmo.config import PROJECT_ROOT
 from twist_lmo.eval import format_report
 from twist_lmo.runs import LOGS_DIR, RunError, validate_expid
 from twist_lmo.sim2sim import report as R
-from twist_lmo.sim2sim.command_server import DEFAULT_SUITES, load_suites
+from twist_lmo.sim2sim.command_server import load_suites
 from twist_lmo.sim2sim.metadata import MetadataError, load_facts
 from twist_lmo.sim2sim.redis_util import LocalRedis, RedisUnavailable, set_priority
 from twist_lmo.sim2sim.world import Physics, World, WorldError
-from twist_lmo.suite import SuiteError
+from twist_lmo.suite import DEFAULT_SUITES, SuiteError
 
 MAX_ROBOTS = 8  # per sim server by default (lockstep)
 

@@ -22,10 +22,10 @@ import numpy as np
 
 from twist_lmo.commands import yaw_of
 from twist_lmo.footsteps import count_steps
+from twist_lmo.robot import CONTACT_FORCE_N, quat_to_rot
 from twist_lmo.sim2sim.metadata import ExportFacts
 
 HOLD_GAINS = (20.0, 1.0, 25.0)  # kp, kd, effort limit for extra joints without a position actuator
-CONTACT_FORCE_N = 5.0  # as the training env: a foot touches the ground above this normal force
 
 
 _HINGE, _SLIDE, _FREE = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_FREE)
@@ -66,15 +66,6 @@ def _enum(kind, prefix: str, name: str):
     except AttributeError:
         known = [n[len(prefix):].lower() for n in dir(kind) if n.startswith(prefix)]
         raise WorldError(f"unknown {prefix.strip('_')} '{name}' (known: {', '.join(known)})") from None
-
-
-def quat_to_rot(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 def load_spec(path: Path) -> mujoco.MjSpec:
@@ -300,7 +291,7 @@ class World:
     def base(self):
         d = self.data
         q = d.qpos[self.root_q + 3 : self.root_q + 7]
-        return d.qpos[self.root_q : self.root_q + 3], q, quat_to_rot(q)
+        return d.qpos[self.root_q : self.root_q + 3], q, quat_to_rot(q[None])[0]
 
     def sensors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:
         """What the robot measures: gyro (body frame), projected gravity, joint positions and velocities, yaw (the
