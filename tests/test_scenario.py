@@ -78,6 +78,18 @@ def test_odometry_drift_is_the_final_gap_between_the_odometry_and_the_base(tmp_p
     assert np.isnan(play(None)[0]["odometry_drift_m"])  # a sim2sim planner does not see the controller's odometry
 
 
+def test_a_threshold_on_an_unmeasured_metric_fails_and_says_why(tmp_path):
+    path = tmp_path / "drift.yaml"
+    path.write_text(TWO_STOPS.replace("pass: {extra_touchdowns: 2}", "pass: {odometry_drift_m: 0.1}"))
+    spec = command_spec(load_config("teacher"))
+    p = ScenarioPlayer(load_suite(path, spec).scenarios[0], spec, np.zeros(2), 0.0)
+    while not p.done:
+        p.command()
+        p.observe(RobotSample(np.zeros(2), 0.0, 0.0, 0.0, spec.stand_height, np.zeros(2), np.zeros(3), 0, False))
+    ok, failures = p.passed(p.metrics())
+    assert not ok and failures == ["odometry_drift_m not measured here, so its threshold 0.1 cannot be checked"]
+
+
 STOP_THEN_MOVE = """
 name: overshoot
 scenarios:

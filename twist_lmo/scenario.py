@@ -292,7 +292,9 @@ class ScenarioPlayer:
         if m["timed_out"]:
             failures.append("timed out before reaching the goal")
         for key, limit in self.scenario.thresholds.items():
-            if m[key] > limit:
+            if np.isnan(m[key]):  # a threshold on what this runner cannot see (sim2sim: the odometry) must not pass
+                failures.append(f"{key} not measured here, so its threshold {limit:g} cannot be checked")
+            elif m[key] > limit:
                 failures.append(f"{key} {m[key]:.3f} > {limit:g}")
         return not failures, failures
 
