@@ -13,6 +13,9 @@ env:
   gait_prior:                       # clock-driven swing added to the leg targets while moving (twist_lmo/gait.py)
     amplitude: 0.35                 # rad of hip pitch at mid-swing (knee 2x, ankle -1x): about 7 cm of foot lift
     ramp_s: 0.2                     # the swing fades in and out over this when moving starts or stops
+    fade: braking                   # after a stop the swing fades out over the reference's last ramp_s of braking, so it
+                                    #   has ended when the reference comes to rest (braking), or after that (at_rest, until
+                                    #   session 22: t37 made 81 of its 104 touchdowns at rest within 0.4 s of it, gait.py)
     squat:                          # squat posture from the reference height: hip-over-ankle = L cos(a0 + a),
       leg_length: 0.632             #   L, m   (fitted to assets/g1_23dof.xml's kinematics, tests/test_gait.py)
       base_flexion: 0.15            #   a0, rad

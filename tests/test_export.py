@@ -190,11 +190,15 @@ def test_refuses_missing_and_extra_metadata(copy_of):
 def test_refuses_other_format_version_and_inconsistent_sizes(copy_of):
     d = copy_of()
     _edit_meta(d, lambda m: m.update(format_version=99))
-    with pytest.raises(DeployError, match=r"format_version 99 is not one this version reads \(2, 3, 4, 5\)"):
+    with pytest.raises(DeployError, match=r"format_version 99 is not one this version reads \(2, 3, 4, 5, 6\)"):
         load_policy(d)
     d = copy_of()
     _edit_meta(d, lambda m: m["commands"].update(stop_goal="halt"))
     with pytest.raises(DeployError, match=r"commands.stop_goal 'halt' is not one of \['braking', 'lead'\]"):
+        LmoController.load(d)
+    d = copy_of()
+    _edit_meta(d, lambda m: m["control"]["gait_prior"].update(fade="late"))
+    with pytest.raises(DeployError, match=r"control.gait_prior.fade 'late' is not one of \['braking', 'at_rest'\]"):
         LmoController.load(d)
     d = copy_of("teacher_mlp")
     _edit_meta(d, lambda m: m["observation"].update(frame_size=76))

@@ -2,10 +2,11 @@
 
 import numpy as np
 
+from twist_lmo.commands import CommandSpec, shape_reference
 from twist_lmo.config import ConfigError, load_config
 from twist_lmo.env import LmoEnv
 from twist_lmo.eval import evaluation_config
-from twist_lmo.gait import SWING_PATTERN, GaitPrior, is_moving
+from twist_lmo.gait import SWING_PATTERN, GaitPrior, is_moving, reference_at_rest
 
 import pytest
 
@@ -21,15 +22,40 @@ def test_left_leg_swings_in_the_first_half_right_in_the_second():
     np.testing.assert_allclose(g.leg_offsets(np.array([0.25]), np.zeros(1)), 0.0)  # envelope 0: no prior
 
 
-def test_envelope_rises_and_falls_at_a_bounded_rate():
-    g = GaitPrior(0.3, 0.2)
-    e, seen = np.zeros(1), []
-    for moving in [True] * 15 + [False] * 15:
-        e2 = g.envelope(e, np.array([moving]), 0.02)
+SPEC = CommandSpec(np.array([0.3, 0.3, 0.3]), np.array([0.6, 0.6, 0.8]), (0.62, 0.78), 0.15, 0.02)
+
+
+@pytest.mark.parametrize("fade", ["at_rest", "braking"])
+def test_envelope_rises_and_falls_at_a_bounded_rate(fade):
+    g = GaitPrior(0.3, 0.2, fade=fade)
+    e, seen, at_rest = np.zeros(1), [], np.array([[0.0, 0.0, 0.0, 0.78]])
+    for flag in [1.0] * 15 + [0.0] * 15:  # a reference held at rest: only the flag drives the envelope
+        e2 = g.envelope(e, np.array([[0.0, 0.0, flag, 0.78]]), at_rest, SPEC)
         assert abs(e2[0] - e[0]) <= 0.02 / 0.2 + 1e-12
         e = e2
         seen.append(e[0])
     assert seen[9] == pytest.approx(1.0) and seen[24] == pytest.approx(0.0)
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_braking_fade_lands_the_swing_as_the_reference_comes_to_rest(axis):
+    braking, at_rest = GaitPrior(0.3, 0.2, fade="braking"), GaitPrior(0.3, 0.2, fade="at_rest")
+    go = np.array([[0.0, 0.0, 0.0, 0.78]])
+    go[0, axis] = 1.0
+    ref, e_braking, e_at_rest = np.array([[0.0, 0.0, 0.0, 0.78]]), np.zeros(1), np.zeros(1)
+    for _ in range(40):  # up to cruise speed
+        ref = shape_reference(ref, go, SPEC)
+        e_braking, e_at_rest = braking.envelope(e_braking, go, ref, SPEC), at_rest.envelope(e_at_rest, go, ref, SPEC)
+    assert e_braking[0] == e_at_rest[0] == 1.0
+    stop, seen = go * [0, 0, 0, 1], []
+    while not reference_at_rest(ref)[0]:
+        ref = shape_reference(ref, stop, SPEC)
+        e_braking, e_at_rest = braking.envelope(e_braking, stop, ref, SPEC), at_rest.envelope(e_at_rest, stop, ref, SPEC)
+        seen.append(e_braking[0])
+    assert len(seen) == pytest.approx(SPEC.cruise[axis] / SPEC.accel[axis] / SPEC.dt, abs=1)
+    assert seen[-1] == 0.0 and seen[-2] > 0.0  # the swing ends on the tick the reference comes to rest ...
+    assert min(seen[:-11]) == 1.0  # ... having faded only over the last ramp_s (10 ticks) of the braking
+    assert e_at_rest[0] == pytest.approx(1.0 - 0.02 / 0.2)  # where at_rest has only begun to fade
 
 
 def test_moving_flag_covers_the_stopping_ramp():
@@ -57,6 +83,10 @@ def test_bad_prior_config_names_the_key():
     cfg = load_config("env")
     cfg["env"]["gait_prior"]["amplitude"] = 2.0
     with pytest.raises(ConfigError, match="env.gait_prior.amplitude"):
+        GaitPrior.from_cfg(cfg)
+    cfg = load_config("env")
+    cfg["env"]["gait_prior"]["fade"] = "late"
+    with pytest.raises(ConfigError, match="env.gait_prior.fade"):
         GaitPrior.from_cfg(cfg)
     cfg = load_config("env")
     cfg["env"]["gait_prior"]["squat"]["leg_length"] = 0.05

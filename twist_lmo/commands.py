@@ -121,6 +121,11 @@ def shape_reference(ref: np.ndarray, u: np.ndarray, spec: CommandSpec, speed_sca
     return ref + np.minimum(np.maximum(target - ref, -step), step)  # np.clip costs more on these small arrays
 
 
+def time_to_rest(ref: np.ndarray, spec: CommandSpec) -> np.ndarray:
+    """(N,) seconds the shaped reference velocity ref (N,>=3) needs to come to rest at its rate limits."""
+    return np.max(np.abs(ref[:, :3]) / spec.accel, axis=1)
+
+
 def wrap_angle(x: np.ndarray) -> np.ndarray:
     return np.mod(x + np.pi, 2 * np.pi) - np.pi
 

@@ -34,12 +34,12 @@ import numpy as np
 
 from twist_lmo import odometry
 from twist_lmo.commands import CommandSpec, advance_heading_goal, advance_position_goal, rotate_planar, shape_reference
-from twist_lmo.gait import GaitPrior, is_moving, reference_at_rest
+from twist_lmo.gait import GaitPrior, reference_at_rest
 from twist_lmo.mdp.observations import TERMS as OBSERVATION_TERMS
 
-FORMAT_VERSION = 5  # 2: control.gait_prior; 3: commands.goal_leash, the squat posture in control.gait_prior; 4: control.odometry_stance;
-# 5: commands.stop_goal
-READABLE_VERSIONS = (2, 3, 4, 5)  # a version-2 export has no heading goal and no squat posture, and runs as trained
+FORMAT_VERSION = 6  # 2: control.gait_prior; 3: commands.goal_leash, the squat posture in control.gait_prior; 4: control.odometry_stance;
+# 5: commands.stop_goal; 6: control.gait_prior.fade
+READABLE_VERSIONS = (2, 3, 4, 5, 6)  # a version-2 export has no heading goal and no squat posture, and runs as trained
 BACKENDS = {"onnx": "policy.onnx", "torchscript": "policy.pt"}
 BACKEND_ALIASES = {"jit": "torchscript", "pt": "torchscript", "ort": "onnx"}
 
@@ -430,7 +430,10 @@ class LmoController:
         if abs(self.spec.dt - self.dt) > 1e-9:
             raise DeployError(f"policy.json: command dt {self.spec.dt} differs from the control dt {self.dt}")
         self.gait_period = float(ctl["gait_period_s"])
-        self.gait_prior = GaitPrior.from_dict(ctl["gait_prior"])
+        try:
+            self.gait_prior = GaitPrior.from_dict(ctl["gait_prior"])
+        except ValueError as e:  # a fade rule this version does not know, named by its key
+            raise DeployError(f"policy.json: {e}") from e
         self.joint_names = list(robot["joint_names"])
         self.action_joint_names = list(robot["action_joint_names"])
         self.default_joint_pos = np.asarray(robot["default_joint_pos"], float)
@@ -578,7 +581,7 @@ class LmoController:
         }
         self.frame = np.concatenate([parts[name] for name, _ in self.terms], axis=1)
         priv = None if privileged is None else self._rows(privileged, self.policy.privileged_size, "privileged")
-        self.envelope = self.gait_prior.envelope(self.envelope, is_moving(u, self.reference), self.dt)
+        self.envelope = self.gait_prior.envelope(self.envelope, u, self.reference, self.spec)
         targets, action, self.state = self.policy(self.frame, self.state, priv)
         self.last_action = action.astype(np.float64)
         if self.gait_prior.active:

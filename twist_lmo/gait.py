@@ -17,10 +17,17 @@ action: the upright squat to 0.62 m falls backward after 1.6 s, the leaning one 
 
     a(drop) = arccos(cos(a0) - drop / L) - a0,     drop = max(stand height - reference height, 0)
 
-(run t9 never squatted with the height reward alone: 0.768 m for 0.62). ``envelope`` follows the moving flag (a command flag is
-set or the shaped reference is not yet at rest) at a bounded rate, so stepping starts and stops smoothly and the
-feet come down after a stop. The prior is a deterministic function of the gait clock and the command stream,
-like the reference shaping: the exported controller runs this same code (deploy.LmoController).
+(run t9 never squatted with the height reward alone: 0.768 m for 0.62). ``envelope`` moves at a bounded rate toward
+1 while a command flag is set, so stepping starts and stops smoothly. After a stop it falls to 0 (``fade``):
+
+- ``braking``: over the last ``ramp_s`` of the reference's braking, so the prior's last swing has ended when the
+  reference comes to rest, where the evaluation starts counting touchdowns as extra ones.
+- ``at_rest`` (until session 22): once the shaped reference has come to rest, so the prior swings on for ``ramp_s``
+  into the rest. t37 (trained with it) made 81 of its 104 touchdowns at rest in lmo_basic (10 seeds) within 0.4 s
+  of the rest beginning, and 8 of its 10 failed runs failed on 3 or more (docs/teacher.md, session 22).
+
+The prior is a deterministic function of the gait clock and the command stream, like the reference shaping: the
+exported controller runs this same code (deploy.LmoController).
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twist_lmo.commands import CommandSpec, time_to_rest
 from twist_lmo.config import ConfigError
 
 # Per leg, in LEG_JOINTS order (hip pitch, roll, yaw, knee, ankle pitch, roll): the flexion that lifts the foot flat.
@@ -37,6 +45,7 @@ SWING_PATTERN = np.array([-1.0, 0.0, 0.0, 2.0, -1.0, 0.0])
 SQUAT_PATTERN = np.array([-1.3, 0.0, 0.0, 2.0, -1.0, 0.0])
 SQUAT_LEAN = 0.3  # torso pitch per unit of squat flexion, forward (what keeps the soles flat)
 _LEFT_RIGHT = np.array([1.0, -1.0])  # the left leg swings while sin(2 pi phase) > 0, the right while it is < 0
+FADES = ("braking", "at_rest")  # when the swing fades out after a stop (GaitPrior.fade, see above)
 
 
 @dataclass(frozen=True)
@@ -45,6 +54,7 @@ class GaitPrior:
     ramp_s: float  # seconds for the envelope to go from 0 to 1 (or back)
     leg_length: float = 0.0  # m, squat posture (see above); 0 switches the posture off
     base_flexion: float = 0.0  # rad, a0 of the default pose
+    fade: str = "at_rest"  # FADES: the envelope reaches 0 as the reference comes to rest, or starts falling then
 
     @classmethod
     def from_cfg(cls, cfg: dict) -> "GaitPrior":
@@ -64,19 +74,28 @@ class GaitPrior:
             raise ConfigError(f"config key 'env.gait_prior.squat.leg_length' must be 0 (off) or in [0.2, 2] m, got {length!r}")
         if not isinstance(a0, (int, float)) or not 0.0 <= a0 < 1.0:
             raise ConfigError(f"config key 'env.gait_prior.squat.base_flexion' must be a number in [0, 1) rad, got {a0!r}")
-        return cls(float(amp), float(ramp), float(length), float(a0))
+        fade = c.get("fade", "at_rest")  # runs saved before session 22 faded out once at rest
+        if fade not in FADES:
+            raise ConfigError(f"config key 'env.gait_prior.fade' must be one of {FADES}, got {fade!r}")
+        return cls(float(amp), float(ramp), float(length), float(a0), fade)
 
     @classmethod
     def from_dict(cls, d: dict) -> "GaitPrior":
         """From export metadata (``control.gait_prior``; exports before the squat posture have no posture)."""
-        return cls(float(d["amplitude"]), float(d["ramp_s"]), float(d.get("leg_length", 0.0)), float(d.get("base_flexion", 0.0)))
+        fade = d.get("fade", "at_rest")  # exports before format 6 faded out once at rest
+        if fade not in FADES:
+            raise ValueError(f"control.gait_prior.fade {fade!r} is not one of {list(FADES)}")
+        return cls(float(d["amplitude"]), float(d["ramp_s"]), float(d.get("leg_length", 0.0)), float(d.get("base_flexion", 0.0)), fade)
 
     def to_dict(self) -> dict:
         return {"amplitude": self.amplitude, "ramp_s": self.ramp_s, "leg_length": self.leg_length,
-                "base_flexion": self.base_flexion, "pattern": SWING_PATTERN.tolist(), "squat_pattern": SQUAT_PATTERN.tolist(),
+                "base_flexion": self.base_flexion, "fade": self.fade, "pattern": SWING_PATTERN.tolist(), "squat_pattern": SQUAT_PATTERN.tolist(),
                 "rule": "offset = envelope * amplitude * max(+-sin(2 pi phase), 0) * pattern (left +, right -) "
                         "+ squat_flexion(drop) * squat_pattern; squat_flexion = arccos(cos(base_flexion) - drop / leg_length) "
-                        "- base_flexion, drop = max(stand height - reference height, 0)"}
+                        "- base_flexion, drop = max(stand height - reference height, 0); envelope moves at most dt / ramp_s "
+                        "per step toward 1 while a command flag is set, else toward 0 (fade at_rest: 1 until the reference "
+                        "velocity is at rest) or toward min(1, time_to_rest / ramp_s) (fade braking: time_to_rest = "
+                        "max |reference velocity| / max_accel over x, y, yaw)"}
 
     @property
     def active(self) -> bool:
@@ -89,10 +108,15 @@ class GaitPrior:
         c = np.cos(self.base_flexion) - np.maximum(drop, 0.0) / self.leg_length
         return np.arccos(np.maximum(c, -1.0)) - self.base_flexion
 
-    def envelope(self, envelope: np.ndarray, moving: np.ndarray, dt: float) -> np.ndarray:
-        """One control step of the envelope toward 1 (moving) or 0, at most dt / ramp_s per step."""
-        step = dt / self.ramp_s
-        return envelope + np.minimum(np.maximum(moving - envelope, -step), step)  # stays in [0, 1]
+    def envelope(self, envelope: np.ndarray, u: np.ndarray, reference: np.ndarray, spec: CommandSpec) -> np.ndarray:
+        """One control step of the envelopes (N,) toward their drive for commands u (N,4) and shaped references
+        (N,4), at most dt / ramp_s per step (see the module docstring for ``fade``)."""
+        if self.fade == "at_rest":
+            drive = is_moving(u, reference).astype(float)
+        else:
+            drive = np.where(np.abs(u[:, :3]).max(axis=1) > 0, 1.0, np.minimum(time_to_rest(reference, spec) / self.ramp_s, 1.0))
+        step = spec.dt / self.ramp_s
+        return envelope + np.minimum(np.maximum(drive - envelope, -step), step)  # stays in [0, 1]
 
     def leg_offsets(self, phase: np.ndarray, envelope: np.ndarray, drop: np.ndarray | None = None) -> np.ndarray:
         """(N, 12) leg target offsets, LEG_JOINTS order, for gait phases (N,), envelopes (N,) and squat drops (N,),
