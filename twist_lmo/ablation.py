@@ -32,7 +32,9 @@ from twist_lmo.policy import TrainedActor, load_actor
 from twist_lmo.runs import RunError, load_checkpoint, write_text
 from twist_lmo.suite import DEFAULT_SUITES, SuiteError, load_suite
 
-DEFAULT_VARIANTS = ("rlbc-mlp-h0", "rlbc-mlp-h5", "rlbc-mlp-h25", "rlbc-gru-h0", "rlbc-lstm-h0", "dagger-mlp-h5", "distill-mlp-h5")
+# History and recurrence around the default student algorithm (DAgger since session 4), then the other two algorithms
+# at the default history; until session 22 the history variants were rlbc's.
+DEFAULT_VARIANTS = ("dagger-mlp-h0", "dagger-mlp-h5", "dagger-mlp-h25", "dagger-gru-h0", "dagger-lstm-h0", "rlbc-mlp-h5", "distill-mlp-h5")
 _VARIANT = re.compile(r"^(rlbc|dagger|distill)-(mlp|gru|lstm)-h(\d+)$")
 TABLE3 = ("forward", "lateral", "turn")
 SWAY = ("sway_stand", "sway_squat")
