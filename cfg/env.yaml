@@ -15,7 +15,8 @@ env:
     ramp_s: 0.2                     # the swing fades in and out over this when moving starts or stops
     fade: braking                   # after a stop the swing fades out over the reference's last ramp_s of braking, so it
                                     #   has ended when the reference comes to rest (braking), or after that (at_rest, until
-                                    #   session 22: t37 made 81 of its 104 touchdowns at rest within 0.4 s of it, gait.py)
+                                    #   session 22: t37 made 81 of its 104 touchdowns at rest within 0.4 s of it). t38 with
+                                    #   braking: 5 of 70 lmo_basic runs with 3+ extra touchdowns, t37 10 (docs/teacher.md)
     squat:                          # squat posture from the reference height: hip-over-ankle = L cos(a0 + a),
       leg_length: 0.632             #   L, m   (fitted to assets/g1_23dof.xml's kinematics, tests/test_gait.py)
       base_flexion: 0.15            #   a0, rad
