@@ -32,7 +32,6 @@ from twist_lmo.scenario import SAMPLE_COLUMNS, RobotSample, ScenarioPlayer
 from twist_lmo.suite import DEFAULT_SUITES, METRICS, Suite, SuiteError, load_suite
 
 
-
 def evaluation_config(cfg: dict, num_envs: int, episode_s: float) -> dict:
     """The training config with no assist, and the randomization, pushes and random upper-body motion switched off."""
     c = copy.deepcopy(cfg)
