@@ -114,7 +114,7 @@ class GaitPrior:
         if self.fade == "at_rest":
             drive = is_moving(u, reference).astype(float)
         else:
-            drive = np.where(np.abs(u[:, :3]).max(axis=1) > 0, 1.0, np.minimum(time_to_rest(reference, spec) / self.ramp_s, 1.0))
+            drive = np.where(flag_set(u), 1.0, np.minimum(time_to_rest(reference, spec) / self.ramp_s, 1.0))
         step = spec.dt / self.ramp_s
         return envelope + np.minimum(np.maximum(drive - envelope, -step), step)  # stays in [0, 1]
 
@@ -129,6 +129,11 @@ class GaitPrior:
         return offsets.reshape(len(phase), 2 * len(SWING_PATTERN))
 
 
+def flag_set(u: np.ndarray) -> np.ndarray:
+    """A command's s_x, s_y or s_psi flag is set: (N,) bool for commands u (N,4)."""
+    return np.abs(u[:, :3]).max(axis=1) > 0
+
+
 def reference_at_rest(reference: np.ndarray) -> np.ndarray:
     """The shaped reference velocity has come to rest (a squat's height may still move): (N,) bool."""
     return np.abs(reference[:, :3]).max(axis=1) <= 1e-6
@@ -136,4 +141,4 @@ def reference_at_rest(reference: np.ndarray) -> np.ndarray:
 
 def is_moving(u: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """A command flag is set, or the shaped reference velocity has not yet come to rest: (N,) bool."""
-    return (np.abs(u[:, :3]).max(axis=1) > 0) | ~reference_at_rest(reference)
+    return flag_set(u) | ~reference_at_rest(reference)
