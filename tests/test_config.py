@@ -2,7 +2,7 @@
 
 import pytest
 
-from twist_lmo.config import ConfigError, load_config
+from twist_lmo.config import ConfigError, _load_with_base, load_config
 
 
 def test_override_changes_value_and_parses_yaml():
@@ -15,6 +15,18 @@ def test_override_changes_value_and_parses_yaml():
 def test_unknown_key_names_the_key_and_suggests():
     with pytest.raises(ConfigError, match=r"unknown config key 'env.num_env'.*num_envs"):
         load_config("teacher", ["env.num_env=8"])
+
+
+def test_a_file_over_its_base_adds_sections_but_no_unknown_keys_inside_them(tmp_path):
+    """cfg/teacher.yaml over cfg/env.yaml: a new section is the point, a misspelt key in env's section is not."""
+    good = tmp_path / "good.yaml"
+    good.write_text("base: env\nenv: {num_envs: 8, rewards: {joint_power_l1: {weight: -1.0}}}\nextra: {a: 1}\n")
+    cfg = _load_with_base(good)
+    assert cfg["env"]["num_envs"] == 8 and cfg["extra"] == {"a": 1} and "joint_power_l1" in cfg["env"]["rewards"]
+    typo = tmp_path / "typo.yaml"
+    typo.write_text("base: env\nenv: {commands: {cruise_sped: [0.1, 0.1, 0.1]}}\n")
+    with pytest.raises(ConfigError, match=r"typo.yaml: unknown config key 'env.commands.cruise_sped'.*cruise_speed"):
+        _load_with_base(typo)
 
 
 def test_adding_a_reward_term_is_one_line():

@@ -176,6 +176,11 @@ def test_schema_round_trip_and_mismatch_names_the_term(cfg):
     smaller = build_schema(other.cfg, other.robot)
     with pytest.raises(SchemaMismatch, match="'gait_clock'|term 2"):
         env.schema.check_compatible(smaller)
+    rescaled = LmoEnv(load_config("env", ["env.threads=1", "env.observations.policy.joint_vel.scale=0.1"]), num_envs=1)
+    with pytest.raises(SchemaMismatch, match="term 'joint_vel' has scale 0.1, expected 0.05"):
+        env.schema.check_compatible(rescaled.schema)
+    noisier = LmoEnv(load_config("env", ["env.threads=1", "env.observations.policy.joint_vel.noise=3.0"]), num_envs=1)
+    env.schema.check_compatible(noisier.schema)  # noise is the measuring side's own
 
 
 def test_falling_robot_terminates():

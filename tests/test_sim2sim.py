@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -17,9 +18,11 @@ import redis
 
 from twist_lmo import export, train
 from twist_lmo.commands import PRIMITIVES
-from twist_lmo.config import PROJECT_ROOT
+from twist_lmo.config import PROJECT_ROOT, load_config
+from twist_lmo.env import LmoEnv
 from twist_lmo.sim2sim import protocol as P
 from twist_lmo.sim2sim.command_server import KeyPlanner, load_suites, shard_jobs
+from twist_lmo.sim2sim.controller import Privileged
 from twist_lmo.sim2sim.metadata import load_facts
 from twist_lmo.sim2sim.redis_util import INSTALL_HINT, Link, LocalRedis, find_redis_server
 from twist_lmo.sim2sim.world import Physics, World, WorldError
@@ -209,6 +212,7 @@ def test_bad_and_stale_commands_are_rejected_and_the_robot_stabilises(exports, r
     seq = iter(range(1, 10**6))
     try:
         wait_state(client, keys, lambda s: True, proc=proc)
+        time.sleep(0.5)  # idle before the first reset: not scenario time
         client.rpush(keys.ctl, P.encode({**P.header("reset", "test", next(seq), time.time()), "episode": 1, "scenario": "bad", "seed": 0}))
         wait_state(client, keys, lambda s: s.episode == 1 and s.fallback == "missing" and s.u.tolist() == stand, proc=proc)
 
@@ -259,6 +263,7 @@ def test_bad_and_stale_commands_are_rejected_and_the_robot_stabilises(exports, r
         assert rej[reason] >= 1, (reason, rej)
     assert s["counts"]["fallback_ticks"]["invalid"] >= 1 and s["counts"]["fallback_ticks"]["stale"] >= 1
     assert s["realtime"]["ticks"] > 0 and "p99" in s["realtime"]["start_jitter_ms"] and s["redis"]["rtt_ms_p99"] > 0
+    assert 0 < s["sim_s"] <= s["wall_s"] + 2 * s["control_dt"]  # real time: simulated time from the first reset on
     log = (out / "sim.log").read_text()
     assert "rejected command" in log and "oversized" in log and "not a list: deleted" in log
     assert s["counts"]["control_rejected"] >= 1 and s["redis"]["errors"] >= 1
@@ -422,6 +427,36 @@ def test_sim_centre_of_mass_follows_the_payloads(exports):
     m = w.model.body_mass[w.robot_body]
     true = (m[:, None] * w.data.xipos[w.robot_body]).sum(axis=0) / m.sum()
     np.testing.assert_allclose(w.data.subtree_com[w.root_body], true, atol=1e-9)
+
+
+def test_sim_position_error_feed_is_the_training_envs(exports):
+    """The privileged position error the sim server feeds a teacher is the training env's, tick by tick, while the
+    robot walks and turns and then stops: the env's base pose is copied into the sim's world, and the reference and
+    command that were in effect during the env's step into the controller the feed reads."""
+    env = LmoEnv(load_config("teacher", ["env.threads=1"]), num_envs=1, seed=0)
+    env.reset()
+    world = World(load_facts(exports["teacher"]), PROJECT_ROOT / "assets" / "scene_flat.xml", Physics())
+    ctrl = SimpleNamespace(first=np.array([True]), reference=env.reference.copy(), reference_command=env.state.command.copy(),
+                           spec=env.command_spec)
+    feed = Privileged([("position_error", 2)], world, ctrl)
+
+    def feed_after_env(first):
+        world.data.qpos[world.root_q : world.root_q + 3] = env.state.base_pos[0]
+        world.data.qpos[world.root_q + 3 : world.root_q + 7] = env.state.base_quat[0]
+        ctrl.first[0] = first
+        return feed()
+
+    feed_after_env(first=True)  # the controller's first tick is the reset state
+    stand = env.command_spec.stand_height
+    errors = []
+    for u in [[1.0, 0.0, 1.0, stand]] * 60 + [[0.0, 0.0, 0.0, stand]] * 30:
+        env.commands.set_external(np.array([0]), np.array([u]))
+        ctrl.reference, ctrl.reference_command = env.reference.copy(), env.state.command.copy()  # in effect this step
+        env.step(np.zeros((1, env.num_actions)))
+        errors.append((feed_after_env(first=False), env.state.position_error[0]))
+    fed, trained = map(np.array, zip(*errors))
+    np.testing.assert_allclose(fed, trained, atol=1e-9)
+    assert np.abs(trained).max() > 0.02  # the goal did lead the robot
 
 
 def test_keyboard_planner_sets_flags_height_and_arms(exports):

@@ -51,7 +51,7 @@ def _is_open(path: str) -> bool:
 
 def merge(base: dict, update: dict, path: str = "", strict: bool = True) -> dict:
     """Deep-merge ``update`` into a copy of ``base``; with ``strict``, unknown keys outside open mappings are
-    errors (overrides); a config file extending its base may add keys (``strict=False``)."""
+    errors (overrides, config files over their base); ``strict=False`` takes them (a saved run's config)."""
     out = copy.deepcopy(base)
     for key, value in update.items():
         dotted = f"{path}.{key}" if path else str(key)
@@ -95,11 +95,18 @@ def load_config(name: str = "teacher", overrides: list[str] | tuple[str, ...] = 
 
 
 def _load_with_base(path: Path) -> dict:
+    """A config file over the one it names as ``base``: it may add top-level sections (``train``, ``student``), but
+    inside a section its base defines, a key the base lacks is a typo, refused like an override's."""
     data = load_yaml(path)
     base_name = data.pop("base", None)
     if base_name is None:
         return data
-    return merge(_load_with_base(CFG_DIR / f"{base_name}.yaml"), data, strict=False)
+    base = _load_with_base(CFG_DIR / f"{base_name}.yaml")
+    try:
+        merged = merge(base, {k: v for k, v in data.items() if k in base})
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e} (it extends {base_name}.yaml)") from None
+    return {**merged, **{k: copy.deepcopy(v) for k, v in data.items() if k not in base}}
 
 
 def get(cfg: dict, dotted: str) -> Any:

@@ -90,7 +90,8 @@ class ObsSchema:
         return cls(groups, d["version"], dict(d.get("meta", {})))
 
     def check_compatible(self, other: "ObsSchema", groups: list[str] | None = None, what: str = "saved run") -> None:
-        """Raise naming the first term that differs in name, order or size (scales and noise may differ)."""
+        """Raise naming the first term that differs in name, order, size, scale or clip: what a network was trained
+        on. Noise may differ (an evaluation or a deployment measures with its own)."""
         for name in groups or self.group_names():
             mine = self[name]
             try:
@@ -100,8 +101,10 @@ class ObsSchema:
             for i, (a, b) in enumerate(zip(mine.terms, theirs.terms)):
                 if a.name != b.name:
                     raise SchemaMismatch(f"{what}: group '{name}' term {i} is '{b.name}', expected '{a.name}'")
-                if a.size != b.size:
-                    raise SchemaMismatch(f"{what}: group '{name}' term '{a.name}' has size {b.size}, expected {a.size}")
+                for attr in ("size", "scale", "clip"):
+                    if getattr(a, attr) != getattr(b, attr):
+                        raise SchemaMismatch(f"{what}: group '{name}' term '{a.name}' has {attr} {getattr(b, attr)}, "
+                                             f"expected {getattr(a, attr)}")
             if len(mine.terms) != len(theirs.terms):
                 extra = [t.name for t in (theirs.terms[len(mine.terms):] or mine.terms[len(theirs.terms):])]
                 raise SchemaMismatch(f"{what}: group '{name}' has {len(theirs.terms)} terms, expected {len(mine.terms)} ({extra})")

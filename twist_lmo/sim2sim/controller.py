@@ -53,7 +53,8 @@ class Privileged:
                                   f"(it provides {list(self.SUPPORTED)})")
         self.terms = terms
         self.world = world
-        self.ctrl = ctrl  # its reference and heading goal drive the position goal, as in training
+        self.ctrl = ctrl  # its reference drives the heading and position goals, as in training
+        self.heading_goal = np.zeros(1)
         self.position_goal = np.zeros((1, 2))
         import mujoco  # noqa: PLC0415
 
@@ -95,15 +96,18 @@ class Privileged:
         return np.concatenate(parts) if parts else np.zeros(0)
 
     def _position_error(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
-        """The position goal (commands.advance_position_goal) minus the base, heading frame; restarts at the base
-        on the controller's first tick after a reset."""
-        from twist_lmo.commands import advance_position_goal, rotate_planar, yaw_of  # noqa: PLC0415
+        """The position goal (commands.advance_position_goal) minus the base, heading frame, turned by a heading goal
+        of its own: the training env's, from the true yaw and integrated through this tick (the controller's own
+        goal is built from the measured yaw, and only in its coming step). Both restart at the base on the
+        controller's first tick after a reset."""
+        from twist_lmo.commands import advance_heading_goal, advance_position_goal, rotate_planar, yaw_of  # noqa: PLC0415
 
         c = self.ctrl
-        xy = pos[None, :2]
+        xy, yaw = pos[None, :2], yaw_of(rot)[None]
         if c.first[0]:
-            self.position_goal = xy.copy()
+            self.heading_goal, self.position_goal = yaw.copy(), xy.copy()
             error = np.zeros((1, 2))
         else:
-            self.position_goal, error = advance_position_goal(self.position_goal, xy, c.heading_goal, c.reference[:, :2], c.reference_command, c.spec)
-        return rotate_planar(error, -yaw_of(rot)[None])[0]
+            self.heading_goal, _ = advance_heading_goal(self.heading_goal, yaw, c.reference[:, 2], c.spec)
+            self.position_goal, error = advance_position_goal(self.position_goal, xy, self.heading_goal, c.reference[:, :2], c.reference_command, c.spec)
+        return rotate_planar(error, -yaw)[0]

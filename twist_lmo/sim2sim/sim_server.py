@@ -348,7 +348,8 @@ class Robot:
             self.obs_hist.append(w.sensors())
         t3 = time.perf_counter()
         self.tick += 1
-        self.counts["ticks"] += 1
+        if self.episode > 0:  # scenario time only: idle ticks before the first reset would inflate the real-time factor
+            self.counts["ticks"] += 1
         self.robot = w.robot_state()
         cmd_seq = cmd.seq if (cmd is not None and fallback is None) else -1
         self.publish(fallback, cmd_seq, u)
