@@ -57,7 +57,9 @@ env:
       move_squat_p: 0.25
       speed_scale: [0.5, 2.0]       # goal speed = cruise x U(range) per axis and segment (evaluation: cruise)
       final_speed_scale: null       # the range at full disturbance, reached linearly from speed_scale as the
-                                    #   disturbance rises (WholeBodyVLA's stage II: cruise speeds); null: speed_scale throughout
+                                    #   disturbance rises (WholeBodyVLA's stage II: cruise speeds); null: speed_scale throughout.
+                                    #   t39 with [1.0, 1.0]: lmo_basic 28 of 70 in 60 min, forward 0.057 m/s for 0.3 (t38: 58,
+                                    #   0.277; docs/teacher.md)
 
   observations:
     policy:                         # deployable: what the robot itself measures and is told

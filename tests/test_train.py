@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from twist_lmo import eval as evaluation
-from twist_lmo import probe, train
+from twist_lmo import average, probe, train
 from twist_lmo.mdp import observations as O
 from twist_lmo.runs import LOGS_DIR, RunError, checkpoints, load_checkpoint, run_dir
 from tiny_runs import TINY_TEACHER
@@ -125,6 +125,14 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
         assert not O.TERMS["heading_error"][0](state).any()
     assert O.TERMS["heading_error"][0] is O.heading_error  # the term reads the state again afterwards
     assert evaluation.main(["tiny_a", "--suite", str(suite), "--blind", "nonsense"]) == 2
+    # checkpoint averaging (an offline experiment): the mean of two checkpoints, in a run folder of its own
+    assert average.main(["tiny_a", "tiny_a_mean", "9", "2", "3"]) == 0
+    mean, two, three = (load_checkpoint(checkpoints(run_dir(e))[i]) for e, i in (("tiny_a_mean", 9), ("tiny_a", 2), ("tiny_a", 3)))
+    for name, w in mean["actor_state_dict"].items():
+        expect = (two["actor_state_dict"][name] + three["actor_state_dict"][name]) / 2 if w.is_floating_point() else three["actor_state_dict"][name]
+        torch.testing.assert_close(w, expect)
+    assert mean["iter"] == 9 and evaluation.load_target("tiny_a_mean", 9)[0].iteration == 9
+    assert average.main(["tiny_a", "tiny_a", "9", "2", "3"]) == 2 and average.main(["tiny_a", "x", "9", "77"]) == 2
 
 
 def test_sigkill_mid_run_loses_at_most_one_save_interval():
