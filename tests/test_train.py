@@ -2,6 +2,7 @@
 
 import csv
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -126,6 +127,7 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
     assert O.TERMS["heading_error"][0] is O.heading_error  # the term reads the state again afterwards
     assert evaluation.main(["tiny_a", "--suite", str(suite), "--blind", "nonsense"]) == 2
     # checkpoint averaging (an offline experiment): the mean of two checkpoints, in a run folder of its own
+    shutil.rmtree(run_dir("tiny_a_mean"), ignore_errors=True)
     assert average.main(["tiny_a", "tiny_a_mean", "9", "2", "3"]) == 0
     mean, two, three = (load_checkpoint(checkpoints(run_dir(e))[i]) for e, i in (("tiny_a_mean", 9), ("tiny_a", 2), ("tiny_a", 3)))
     for name, w in mean["actor_state_dict"].items():
@@ -133,6 +135,11 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
         torch.testing.assert_close(w, expect)
     assert mean["iter"] == 9 and evaluation.load_target("tiny_a_mean", 9)[0].iteration == 9
     assert average.main(["tiny_a", "tiny_a", "9", "2", "3"]) == 2 and average.main(["tiny_a", "x", "9", "77"]) == 2
+    other = run_dir("tiny_other")  # another run's folder: its config is left alone
+    other.mkdir(exist_ok=True)
+    (other / "config.yaml").write_text("env: {num_envs: 3}\n")
+    assert average.main(["tiny_a", "tiny_other", "9", "2", "3"]) == 2
+    assert (other / "config.yaml").read_text() == "env: {num_envs: 3}\n" and not checkpoints(other)
 
 
 def test_sigkill_mid_run_loses_at_most_one_save_interval():

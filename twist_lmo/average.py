@@ -19,15 +19,16 @@ from twist_lmo.runs import RunError, checkpoint_path, existing_run, load_checkpo
 
 def average(expid: str, new_expid: str, new_iteration: int, iterations: list[int]):
     """Write ``logs/<new_expid>/model_<new_iteration>.pt`` with its source's config and schema; returns its path."""
-    source = existing_run(expid)
-    if run_dir(new_expid) == source:
-        raise RunError("the averaged checkpoint goes into a run folder of its own: pick another new_expid")
+    source, target = existing_run(expid), run_dir(new_expid)
+    theirs = target / "config.yaml"
+    if target == source or (theirs.is_file() and theirs.read_bytes() != (source / "config.yaml").read_bytes()):
+        raise RunError(f"the averaged checkpoint goes into a run folder of its own or of {expid}'s earlier averages; "
+                       f"{target} holds another run: pick another new_expid")
     ckpts = [load_checkpoint(checkpoint_path(source, i)) for i in iterations]
     mean = dict(ckpts[-1], iter=new_iteration)
     for key in ("actor_state_dict", "critic_state_dict"):
         mean[key] = {name: torch.stack([c[key][name] for c in ckpts]).float().mean(0).to(t.dtype) if t.is_floating_point() else t
                      for name, t in ckpts[-1][key].items()}
-    target = run_dir(new_expid)
     target.mkdir(parents=True, exist_ok=True)
     for name in ("config.yaml", "schema.json"):
         shutil.copy(source / name, target / name)
