@@ -327,7 +327,7 @@ class Robot:
             age_ms = (self._clock() - (cmd.t if self.realtime else cmd.sim_t)) * 1e3
         else:
             u, primitive, wrench = self.stand, "stabilize", np.zeros(6)
-            if self.episode > 0:  # not while idle before the first reset (real time)
+            if not self.idle:  # not before the first reset (real time)
                 self.counts["fallback_ticks"][fallback] += 1
             age_ms = math.nan if cmd is None else (self._clock() - (cmd.t if self.realtime else cmd.sim_t)) * 1e3
         w = self.world
@@ -348,7 +348,7 @@ class Robot:
             self.obs_hist.append(w.sensors())
         t3 = time.perf_counter()
         self.tick += 1
-        if self.episode > 0:  # scenario time only: idle ticks before the first reset would inflate the real-time factor
+        if not self.idle:  # scenario time only: ticks before the first reset would inflate the real-time factor
             self.counts["ticks"] += 1
         self.robot = w.robot_state()
         cmd_seq = cmd.seq if (cmd is not None and fallback is None) else -1
