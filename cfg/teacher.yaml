@@ -5,6 +5,9 @@ train:
   torch_threads: 0                  # 0 = torch's default (all cores)
   max_iterations: 100000
   max_minutes: 60                   # wall-clock stop; the usual way to bound a run on 2 cores
+  kl_anneal: null                   # or {from: 0.8, desired_kl: 0.002}: from that share of the run (of max_minutes, else
+                                    #   of the iterations) PPO's desired_kl falls linearly to this value at the end, so the
+                                    #   adaptive learning rate shrinks and the last checkpoint is a settled one
   eval_interval: 100                # iterations between suite evaluations during training (0 = off)
   eval_suite: cfg/suites/lmo_basic.yaml
   eval_seeds: 1

@@ -16,6 +16,8 @@ import torch
 from twist_lmo import eval as evaluation
 from twist_lmo import average, probe, train
 from twist_lmo.mdp import observations as O
+from twist_lmo.config import load_config
+from twist_lmo.runner import annealed_desired_kl
 from twist_lmo.runs import LOGS_DIR, RunError, checkpoints, load_checkpoint, run_dir
 from tiny_runs import TINY_TEACHER
 
@@ -190,3 +192,35 @@ def test_symmetry_with_a_recurrent_actor_is_refused_before_anything_is_written(c
     assert train.main(["tiny_rnn", "cpu", *TINY, "train.runner.actor.class_name=RNNModel", "--fresh"]) == 2
     assert "symmetry_cfg (left-right augmentation, on by default) does not support the recurrent actor" in capsys.readouterr().err
     assert not run_dir("tiny_rnn").exists()
+
+
+def test_kl_anneal_lowers_ppos_target_kl_over_the_end_of_the_run():
+    anneal = {"from": 0.5, "desired_kl": 0.002}
+    assert annealed_desired_kl(0.01, None, 1.0) == 0.01
+    assert [annealed_desired_kl(0.01, anneal, p) for p in (0.25, 0.5)] == [0.01, 0.01]
+    assert annealed_desired_kl(0.01, anneal, 0.75) == pytest.approx(0.006)
+    assert annealed_desired_kl(0.01, anneal, 1.0) == pytest.approx(0.002)
+    # in a run without a clock limit the progress is the iterations' share: 4 iterations, the anneal from half-way
+    cfg = load_config("teacher", [*TINY, "train.max_iterations=4", "train.max_minutes=0",
+                                        "train.kl_anneal={from: 0.5, desired_kl: 0.002}"])
+    runner, _ = train.build_runner(cfg, "tiny_kl", "cpu")
+    seen = []
+    runner.iteration_callbacks.append(lambda r, it, *_: seen.append(r.alg.desired_kl))
+    runner.learn_until_done(4)
+    assert seen == pytest.approx([0.01, 0.01, 0.006, 0.002])
+
+
+@pytest.mark.parametrize("override, message", [
+    ("train.kl_anneal={from: 1.0, desired_kl: 0.002}", "'train.kl_anneal.from' must be a share of the run in [0, 1)"),
+    ("train.kl_anneal={from: 0.8}", "'train.kl_anneal' must be null or {from, desired_kl}"),
+    ("train.kl_anneal.desired_kl=0", "'train.kl_anneal' must be null or {from, desired_kl}"),
+])
+def test_a_bad_kl_anneal_is_refused_naming_the_key(override, message, capsys):
+    assert train.main(["tiny_kl_bad", "cpu", *TINY, override, "--fresh"]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_kl_anneal_needs_the_adaptive_schedule(capsys):
+    assert train.main(["tiny_kl_fixed", "cpu", *TINY, "train.runner.algorithm.schedule=fixed",
+                       "train.kl_anneal={from: 0.8, desired_kl: 0.002}", "--fresh"]) == 2
+    assert "needs PPO's adaptive learning-rate schedule" in capsys.readouterr().err

@@ -3,6 +3,7 @@
 - checkpoints written atomically;
 - one console line per iteration and a CSV of per-iteration figures (the rsl-rl block goes to TensorBoard only);
 - a wall-clock limit (``train.max_minutes``), checked every iteration, that saves and stops cleanly;
+- an optional end-of-run anneal of PPO's target KL (``train.kl_anneal``), which lowers the adaptive learning rate;
 - the curriculum (curriculum.py) moved once per iteration (and saved with each checkpoint), periodic callbacks
   (suite evaluation).
 """
@@ -21,6 +22,7 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils.logger import Logger
 
+from twist_lmo.config import ConfigError
 from twist_lmo.runs import save_checkpoint
 
 
@@ -90,9 +92,42 @@ class CompactLogger(Logger):
             csv.writer(f).writerow(row)
 
 
+def annealed_desired_kl(desired_kl: float, anneal: dict | None, progress: float) -> float:
+    """PPO's target KL at this point of the run: as configured until ``anneal['from']``, then linear down to
+    ``anneal['desired_kl']`` at the end. The adaptive schedule follows it with a smaller learning rate, so a run
+    that stops on the clock ends with small policy steps instead of wherever its last large one left it."""
+    if not anneal or progress <= anneal["from"]:
+        return desired_kl
+    share = min((progress - anneal["from"]) / (1.0 - anneal["from"]), 1.0)
+    return desired_kl + (anneal["desired_kl"] - desired_kl) * share
+
+
+def require_kl_anneal(anneal, alg) -> dict | None:
+    """``train.kl_anneal``: null, or {from: progress in [0, 1), desired_kl: > 0} for an algorithm with PPO's
+    adaptive schedule."""
+    if anneal is None:
+        return None
+    if not (isinstance(anneal, dict) and set(anneal) == {"from", "desired_kl"}):
+        raise ConfigError(f"config key 'train.kl_anneal' must be null or {{from, desired_kl}}, got {anneal!r}")
+    start, kl = anneal["from"], anneal["desired_kl"]
+    if not (isinstance(start, (int, float)) and 0.0 <= start < 1.0):
+        raise ConfigError(f"config key 'train.kl_anneal.from' must be a share of the run in [0, 1), got {start!r}")
+    if not (isinstance(kl, (int, float)) and kl > 0.0):
+        raise ConfigError(f"config key 'train.kl_anneal.desired_kl' must be a number > 0, got {kl!r}")
+    if getattr(alg, "schedule", None) != "adaptive" or getattr(alg, "desired_kl", None) is None:
+        raise ConfigError(
+            f"config key 'train.kl_anneal' needs PPO's adaptive learning-rate schedule with a desired_kl "
+            f"(train.runner.algorithm.schedule=adaptive); {type(alg).__name__} has none"
+        )
+    return {"from": float(start), "desired_kl": float(kl)}
+
+
 class LmoRunner(OnPolicyRunner):
-    def __init__(self, env, train_cfg: dict, log_dir: str, device: str, term_names: list[str], max_minutes: float | None):
+    def __init__(self, env, train_cfg: dict, log_dir: str, device: str, term_names: list[str], max_minutes: float | None,
+                 kl_anneal: dict | None = None):
         super().__init__(env, train_cfg, log_dir=log_dir, device=device)
+        self.kl_anneal = require_kl_anneal(kl_anneal, self.alg)
+        self.desired_kl = getattr(self.alg, "desired_kl", None)  # the configured value the anneal starts from
         self.max_seconds = None if not max_minutes else float(max_minutes) * 60.0
         self.elapsed_before = 0.0  # training seconds spent in earlier (resumed) sessions
         self.session_start = time.monotonic()
@@ -124,10 +159,20 @@ class LmoRunner(OnPolicyRunner):
         self.session_start = time.monotonic()
         return infos
 
-    def _after_iteration(self, it: int, loss_dict: dict, stats_dict: dict) -> None:
+    def progress(self, iterations_done: int) -> float:
+        """The share of the run done: of the wall clock when it has a limit, else of its iterations."""
         elapsed, limit = self.clock()
-        progress = elapsed / limit if self.max_seconds else (it + 1) / max(self.total_iterations, 1)
+        return elapsed / limit if self.max_seconds else iterations_done / max(self.total_iterations, 1)
+
+    def _anneal(self, progress: float) -> None:
+        if self.kl_anneal:
+            self.alg.desired_kl = annealed_desired_kl(self.desired_kl, self.kl_anneal, progress)
+
+    def _after_iteration(self, it: int, loss_dict: dict, stats_dict: dict) -> None:
+        elapsed, _ = self.clock()
+        progress = self.progress(it + 1)
         self.env.env.update_curriculum(progress)
+        self._anneal(progress)
         for every, fn in self.periodic:
             if every > 0 and it > 0 and it % every == 0:
                 fn(self, it)
@@ -144,6 +189,7 @@ class LmoRunner(OnPolicyRunner):
         starts its robots at random points of their episodes: a resumed run's env is new, and with every robot
         at step 0 its timeouts would come in one wave each episode length (t21's resume: all 512 at once)."""
         self.total_iterations = self.iterations_done() + num_iterations
+        self._anneal(self.progress(self.iterations_done()))  # a resumed run's first update too
         try:
             self.learn(num_iterations, init_at_random_ep_len=True)
         except StopTraining as stop:

@@ -450,8 +450,10 @@ class StudentRunner(LmoRunner):
     """LmoRunner plus a per-iteration ``student.csv`` (BC weight, beta, losses, dataset), the schedules' iteration on
     resume, and DAgger's dataset saved next to each checkpoint."""
 
-    def __init__(self, env, train_cfg: dict, log_dir: str, device: str, term_names: list[str], max_minutes, save_dataset: bool = False):
-        super().__init__(env, train_cfg, log_dir=log_dir, device=device, term_names=term_names, max_minutes=max_minutes)
+    def __init__(self, env, train_cfg: dict, log_dir: str, device: str, term_names: list[str], max_minutes, save_dataset: bool = False,
+                 kl_anneal: dict | None = None):
+        super().__init__(env, train_cfg, log_dir=log_dir, device=device, term_names=term_names, max_minutes=max_minutes,
+                         kl_anneal=kl_anneal)
         self.student_csv = Path(log_dir) / "student.csv"
         self.save_dataset = save_dataset
         self.iteration_callbacks.insert(0, StudentRunner._student_log)  # before the wall-clock stop
@@ -516,7 +518,8 @@ def build_student_runner(cfg: dict, expid: str, device: str, teacher: Teacher) -
                         estimate_columns=columns)
     term_names = [name for name, *_ in env.reward_terms]
     save_ds = bool(cfg["student"]["dagger"].get("save_dataset", True))
-    runner = StudentRunner(vec, student_runner_cfg(cfg, teacher), str(d), device, term_names, t["max_minutes"], save_dataset=save_ds)
+    runner = StudentRunner(vec, student_runner_cfg(cfg, teacher), str(d), device, term_names, t["max_minutes"], save_dataset=save_ds,
+                           kl_anneal=t.get("kl_anneal"))
     if algo == "distill":
         runner.alg.load_teacher(teacher.checkpoint_data["actor_state_dict"])
     return runner, env

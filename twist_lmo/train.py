@@ -76,7 +76,8 @@ def build_runner(cfg: dict, expid: str, device: str) -> tuple[LmoRunner, LmoEnv]
     vec = RslVecEnv(env, device=device)
     runner_cfg = dict(t["runner"])
     term_names = [name for name, *_ in env.reward_terms]
-    runner = LmoRunner(vec, runner_cfg, log_dir=str(d), device=device, term_names=term_names, max_minutes=t["max_minutes"])
+    runner = LmoRunner(vec, runner_cfg, log_dir=str(d), device=device, term_names=term_names, max_minutes=t["max_minutes"],
+                         kl_anneal=t.get("kl_anneal"))  # runs saved before session 24 lack the key
     return runner, env
 
 
