@@ -7,7 +7,9 @@ train:
   max_minutes: 60                   # wall-clock stop; the usual way to bound a run on 2 cores
   kl_anneal: null                   # or {from: 0.8, desired_kl: 0.002}: from that share of the run (of max_minutes, else
                                     #   of the iterations) PPO's desired_kl falls linearly to this value at the end, so the
-                                    #   adaptive learning rate shrinks and the last checkpoint is a settled one
+                                    #   adaptive learning rate shrinks and the last checkpoint is a settled one. Off: with
+                                    #   {from: 0.85, desired_kl: 0.002}, t41 and t42 (session 24) passed +15 and -3 lmo_basic
+                                    #   runs of 70 from their last checkpoint before it to the final one (docs/teacher.md)
   eval_interval: 100                # iterations between suite evaluations during training (0 = off)
   eval_suite: cfg/suites/lmo_basic.yaml
   eval_seeds: 1
