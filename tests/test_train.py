@@ -214,6 +214,7 @@ def test_kl_anneal_lowers_ppos_target_kl_over_the_end_of_the_run():
     ("train.kl_anneal={from: 1.0, desired_kl: 0.002}", "'train.kl_anneal.from' must be a share of the run in [0, 1)"),
     ("train.kl_anneal={from: 0.8}", "'train.kl_anneal' must be null or {from, desired_kl}"),
     ("train.kl_anneal.desired_kl=0", "'train.kl_anneal' must be null or {from, desired_kl}"),
+    ("train.kl_anneal={from: 0.8, desired_kl: 0}", "config key 'train.kl_anneal.desired_kl' must be > 0, got 0"),
 ])
 def test_a_bad_kl_anneal_is_refused_naming_the_key(override, message, capsys):
     assert train.main(["tiny_kl_bad", "cpu", *TINY, override, "--fresh"]) == 2

@@ -22,7 +22,7 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils.logger import Logger
 
-from twist_lmo.config import ConfigError
+from twist_lmo.config import ConfigError, require_positive
 from twist_lmo.runs import save_checkpoint
 
 
@@ -109,17 +109,16 @@ def require_kl_anneal(anneal, alg) -> dict | None:
         return None
     if not (isinstance(anneal, dict) and set(anneal) == {"from", "desired_kl"}):
         raise ConfigError(f"config key 'train.kl_anneal' must be null or {{from, desired_kl}}, got {anneal!r}")
-    start, kl = anneal["from"], anneal["desired_kl"]
+    start = anneal["from"]
     if not (isinstance(start, (int, float)) and 0.0 <= start < 1.0):
         raise ConfigError(f"config key 'train.kl_anneal.from' must be a share of the run in [0, 1), got {start!r}")
-    if not (isinstance(kl, (int, float)) and kl > 0.0):
-        raise ConfigError(f"config key 'train.kl_anneal.desired_kl' must be a number > 0, got {kl!r}")
+    require_positive({"train": {"kl_anneal": anneal}}, "train.kl_anneal.desired_kl")
     if getattr(alg, "schedule", None) != "adaptive" or getattr(alg, "desired_kl", None) is None:
         raise ConfigError(
             f"config key 'train.kl_anneal' needs PPO's adaptive learning-rate schedule with a desired_kl "
             f"(train.runner.algorithm.schedule=adaptive); {type(alg).__name__} has none"
         )
-    return {"from": float(start), "desired_kl": float(kl)}
+    return {"from": float(start), "desired_kl": float(anneal["desired_kl"])}
 
 
 class LmoRunner(OnPolicyRunner):
@@ -127,7 +126,7 @@ class LmoRunner(OnPolicyRunner):
                  kl_anneal: dict | None = None):
         super().__init__(env, train_cfg, log_dir=log_dir, device=device)
         self.kl_anneal = require_kl_anneal(kl_anneal, self.alg)
-        self.desired_kl = getattr(self.alg, "desired_kl", None)  # the configured value the anneal starts from
+        self.configured_desired_kl = getattr(self.alg, "desired_kl", None)  # the value the anneal starts from
         self.max_seconds = None if not max_minutes else float(max_minutes) * 60.0
         self.elapsed_before = 0.0  # training seconds spent in earlier (resumed) sessions
         self.session_start = time.monotonic()
@@ -159,18 +158,17 @@ class LmoRunner(OnPolicyRunner):
         self.session_start = time.monotonic()
         return infos
 
-    def progress(self, iterations_done: int) -> float:
+    def progress(self, iterations_done: int, elapsed: float) -> float:
         """The share of the run done: of the wall clock when it has a limit, else of its iterations."""
-        elapsed, limit = self.clock()
-        return elapsed / limit if self.max_seconds else iterations_done / max(self.total_iterations, 1)
+        return elapsed / self.max_seconds if self.max_seconds else iterations_done / max(self.total_iterations, 1)
 
     def _anneal(self, progress: float) -> None:
         if self.kl_anneal:
-            self.alg.desired_kl = annealed_desired_kl(self.desired_kl, self.kl_anneal, progress)
+            self.alg.desired_kl = annealed_desired_kl(self.configured_desired_kl, self.kl_anneal, progress)
 
     def _after_iteration(self, it: int, loss_dict: dict, stats_dict: dict) -> None:
         elapsed, _ = self.clock()
-        progress = self.progress(it + 1)
+        progress = self.progress(it + 1, elapsed)
         self.env.env.update_curriculum(progress)
         self._anneal(progress)
         for every, fn in self.periodic:
@@ -189,7 +187,7 @@ class LmoRunner(OnPolicyRunner):
         starts its robots at random points of their episodes: a resumed run's env is new, and with every robot
         at step 0 its timeouts would come in one wave each episode length (t21's resume: all 512 at once)."""
         self.total_iterations = self.iterations_done() + num_iterations
-        self._anneal(self.progress(self.iterations_done()))  # a resumed run's first update too
+        self._anneal(self.progress(self.iterations_done(), self.clock()[0]))  # a resumed run's first update too
         try:
             self.learn(num_iterations, init_at_random_ep_len=True)
         except StopTraining as stop:
