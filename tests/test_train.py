@@ -216,12 +216,14 @@ def test_kl_anneal_lowers_ppos_target_kl_over_the_end_of_the_run():
     ("train.kl_anneal.desired_kl=0", "'train.kl_anneal' must be null or {from, desired_kl}"),
     ("train.kl_anneal={from: 0.8, desired_kl: 0}", "config key 'train.kl_anneal.desired_kl' must be > 0, got 0"),
 ])
-def test_a_bad_kl_anneal_is_refused_naming_the_key(override, message, capsys):
+def test_a_bad_kl_anneal_is_refused_naming_the_key_before_anything_is_written(override, message, capsys):
     assert train.main(["tiny_kl_bad", "cpu", *TINY, override, "--fresh"]) == 2
     assert message in capsys.readouterr().err
+    assert not run_dir("tiny_kl_bad").exists()
 
 
 def test_kl_anneal_needs_the_adaptive_schedule(capsys):
     assert train.main(["tiny_kl_fixed", "cpu", *TINY, "train.runner.algorithm.schedule=fixed",
                        "train.kl_anneal={from: 0.8, desired_kl: 0.002}", "--fresh"]) == 2
     assert "needs PPO's adaptive learning-rate schedule" in capsys.readouterr().err
+    assert not run_dir("tiny_kl_fixed").exists()

@@ -102,9 +102,10 @@ def annealed_desired_kl(desired_kl: float, anneal: dict | None, progress: float)
     return desired_kl + (anneal["desired_kl"] - desired_kl) * share
 
 
-def require_kl_anneal(anneal, alg) -> dict | None:
-    """``train.kl_anneal``: null, or {from: progress in [0, 1), desired_kl: > 0} for an algorithm with PPO's
-    adaptive schedule."""
+def require_kl_anneal(anneal, algorithm_cfg: dict) -> dict | None:
+    """``train.kl_anneal``: null, or {from: progress in [0, 1), desired_kl: > 0} for an algorithm configured with
+    PPO's adaptive schedule. Reads the config, not the built algorithm, so the stages can call it before they write
+    the run folder."""
     if anneal is None:
         return None
     if not (isinstance(anneal, dict) and set(anneal) == {"from", "desired_kl"}):
@@ -113,10 +114,10 @@ def require_kl_anneal(anneal, alg) -> dict | None:
     if not (isinstance(start, (int, float)) and 0.0 <= start < 1.0):
         raise ConfigError(f"config key 'train.kl_anneal.from' must be a share of the run in [0, 1), got {start!r}")
     require_positive({"train": {"kl_anneal": anneal}}, "train.kl_anneal.desired_kl")
-    if getattr(alg, "schedule", None) != "adaptive" or getattr(alg, "desired_kl", None) is None:
+    if algorithm_cfg.get("schedule") != "adaptive" or algorithm_cfg.get("desired_kl") is None:
         raise ConfigError(
             f"config key 'train.kl_anneal' needs PPO's adaptive learning-rate schedule with a desired_kl "
-            f"(train.runner.algorithm.schedule=adaptive); {type(alg).__name__} has none"
+            f"(train.runner.algorithm.schedule=adaptive); {algorithm_cfg.get('class_name')} is configured without one"
         )
     return {"from": float(start), "desired_kl": float(anneal["desired_kl"])}
 
@@ -125,7 +126,7 @@ class LmoRunner(OnPolicyRunner):
     def __init__(self, env, train_cfg: dict, log_dir: str, device: str, term_names: list[str], max_minutes: float | None,
                  kl_anneal: dict | None = None):
         super().__init__(env, train_cfg, log_dir=log_dir, device=device)
-        self.kl_anneal = require_kl_anneal(kl_anneal, self.alg)
+        self.kl_anneal = require_kl_anneal(kl_anneal, train_cfg["algorithm"])
         self.configured_desired_kl = getattr(self.alg, "desired_kl", None)  # the value the anneal starts from
         self.max_seconds = None if not max_minutes else float(max_minutes) * 60.0
         self.elapsed_before = 0.0  # training seconds spent in earlier (resumed) sessions

@@ -34,7 +34,7 @@ from twist_lmo.env import LmoEnv, build_schema
 from twist_lmo.estimator import ESTIMATE_TARGET, target_columns
 from twist_lmo.policy import TrainedActor, load_actor
 from twist_lmo.robot import Robot, resolve_path
-from twist_lmo.runner import LmoRunner
+from twist_lmo.runner import LmoRunner, require_kl_anneal
 from twist_lmo.runs import (
     RunError,
     checkpoint_path,
@@ -510,6 +510,8 @@ def build_student_runner(cfg: dict, expid: str, device: str, teacher: Teacher) -
     validate_student_cfg(cfg)
     schema = build_schema(cfg, Robot.load(cfg["env"]["mjcf"]))
     check_teacher_compatible(cfg, schema, teacher)  # before anything is built or written
+    runner_cfg = student_runner_cfg(cfg, teacher)
+    require_kl_anneal(t.get("kl_anneal"), runner_cfg["algorithm"])
     env, d = make_run_env(cfg, expid)
     write_text(d / "teacher.json", json.dumps(teacher.ref, indent=1))
     algo = cfg["student"]["algo"]
@@ -518,7 +520,7 @@ def build_student_runner(cfg: dict, expid: str, device: str, teacher: Teacher) -
                         estimate_columns=columns)
     term_names = [name for name, *_ in env.reward_terms]
     save_ds = bool(cfg["student"]["dagger"].get("save_dataset", True))
-    runner = StudentRunner(vec, student_runner_cfg(cfg, teacher), str(d), device, term_names, t["max_minutes"], save_dataset=save_ds,
+    runner = StudentRunner(vec, runner_cfg, str(d), device, term_names, t["max_minutes"], save_dataset=save_ds,
                            kl_anneal=t.get("kl_anneal"))
     if algo == "distill":
         runner.alg.load_teacher(teacher.checkpoint_data["actor_state_dict"])
