@@ -329,6 +329,7 @@ def test_missing_teacher_or_checkpoint_is_a_clear_error(logs, capsys):
         (["env.observations.policy.joint_vel.scale=0.1"], "policy-group terms: 'joint_vel' has size/scale/clip (23, 0.1, 100.0) here vs (23, 0.05, 100.0) in the teacher"),
         (["env.decimation=2"], "control rate: env.decimation is 2 here, 4 in the teacher"),
         (["train.runner.obs_groups.actor=[policy, privileged]"], "may observe only ['policy']"),
+        (["train.kl_anneal={from: 0.8, desired_kl: 0.002}"], "'train.kl_anneal' needs PPO's adaptive learning-rate schedule"),
     ],
 )
 def test_mismatched_setup_is_refused_before_anything_is_written(logs, capsys, overrides, message):
