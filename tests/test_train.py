@@ -227,3 +227,18 @@ def test_kl_anneal_needs_the_adaptive_schedule(capsys):
                        "train.kl_anneal={from: 0.8, desired_kl: 0.002}", "--fresh"]) == 2
     assert "needs PPO's adaptive learning-rate schedule" in capsys.readouterr().err
     assert not run_dir("tiny_kl_fixed").exists()
+
+
+def test_a_report_of_more_than_three_seeds_also_states_the_verdict_of_its_first_three():
+    def row(by_seed):
+        return {"passed": all(by_seed), "seeds_passed": sum(by_seed), "passed_by_seed": by_seed, "failures": [], "thresholds": {},
+                "worst": dict.fromkeys(evaluation.SHOWN, 0.0)}
+
+    report = {"seeds": 5, "suites": {"s": {"passed": False, "scenarios": {"a": row([True, False, True, True, True]),
+                                                                          "b": row([True, True, True, False, False])}}}}
+    assert "(FAIL, 5 seeds; 7/10 runs pass; seeds 0–2: 5/6)" in evaluation.format_report(report)
+    for r in report["suites"]["s"]["scenarios"].values():  # a report written before the per-seed verdicts were kept
+        del r["passed_by_seed"]
+    assert "(FAIL, 5 seeds; 7/10 runs pass)" in evaluation.format_report(report)
+    three = {"seeds": 3, "suites": {"s": {"passed": True, "scenarios": {"a": row([True] * 3)}}}}
+    assert "(PASS, 3 seeds; 3/3 runs pass)" in evaluation.format_report(three)

@@ -91,6 +91,7 @@ def run_suites(policy, cfg: dict, suites: list[Suite], seeds: int = 3, threads: 
             rows[sc.name] = {
                 "passed": all(v[0] for v in verdicts),
                 "seeds_passed": sum(v[0] for v in verdicts),
+                "passed_by_seed": [v[0] for v in verdicts],
                 "failures": sorted({f for v in verdicts for f in v[1]}),
                 "thresholds": sc.thresholds,
                 "mean": {k: float(np.mean([m[k] for _, m in results])) for k in METRICS},
@@ -133,16 +134,27 @@ SHOWN = ("position_error_m", "position_error_forward_m", "position_error_left_m"
          "odometry_drift_m")
 
 
-def runs_passed(scenarios: dict) -> int:
-    """How many scenario x seed runs of a suite's report rows passed."""
-    return sum(r["seeds_passed"] for r in scenarios.values())
+# The issues judge a policy on 3 evaluation seeds. Each run is seeded by its suite, scenario and seed index, not by
+# its place in the batch, so a larger evaluation's first VERDICT_SEEDS seeds are those runs, and its report says so.
+VERDICT_SEEDS = 3
+
+
+def runs_passed(scenarios: dict, seeds: int | None = None) -> int:
+    """How many scenario x seed runs of a suite's report rows passed (of the first ``seeds`` seeds if given)."""
+    if seeds is None:
+        return sum(r["seeds_passed"] for r in scenarios.values())
+    return sum(sum(r["passed_by_seed"][:seeds]) for r in scenarios.values())
 
 
 def format_report(report: dict) -> str:
     lines = []
     for name, suite in report["suites"].items():
-        runs, total = runs_passed(suite["scenarios"]), len(suite["scenarios"]) * report["seeds"]
-        lines.append(f"### {name} ({'PASS' if suite['passed'] else 'FAIL'}, {report['seeds']} seeds; {runs}/{total} runs pass)\n")
+        rows = suite["scenarios"]
+        runs, total = runs_passed(rows), len(rows) * report["seeds"]
+        first = ""
+        if report["seeds"] > VERDICT_SEEDS and all("passed_by_seed" in r for r in rows.values()):  # reports before session 25 lack it
+            first = f"; seeds 0–{VERDICT_SEEDS - 1}: {runs_passed(rows, VERDICT_SEEDS)}/{len(rows) * VERDICT_SEEDS}"
+        lines.append(f"### {name} ({'PASS' if suite['passed'] else 'FAIL'}, {report['seeds']} seeds; {runs}/{total} runs pass{first})\n")
         lines.append("| scenario | result | seeds | " + " | ".join(SHOWN) + " | failures |")
         lines.append("|---|---|---|" + "---|" * len(SHOWN) + "---|")
         for sc, r in suite["scenarios"].items():
