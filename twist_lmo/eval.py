@@ -152,12 +152,12 @@ def format_report(report: dict) -> str:
         rows = suite["scenarios"]
         runs, total = runs_passed(rows), len(rows) * report["seeds"]
         first = ""
-        if report["seeds"] > VERDICT_SEEDS and all("passed_by_seed" in r for r in rows.values()):  # reports before session 25 lack it
+        if report["seeds"] > VERDICT_SEEDS and all("passed_by_seed" in r for r in rows.values()):  # sim2sim's rows and older reports lack it
             first = f"; seeds 0–{VERDICT_SEEDS - 1}: {runs_passed(rows, VERDICT_SEEDS)}/{len(rows) * VERDICT_SEEDS}"
         lines.append(f"### {name} ({'PASS' if suite['passed'] else 'FAIL'}, {report['seeds']} seeds; {runs}/{total} runs pass{first})\n")
         lines.append("| scenario | result | seeds | " + " | ".join(SHOWN) + " | failures |")
         lines.append("|---|---|---|" + "---|" * len(SHOWN) + "---|")
-        for sc, r in suite["scenarios"].items():
+        for sc, r in rows.items():
             cells = []
             for k in SHOWN:
                 v = r["worst"][k]

@@ -125,8 +125,10 @@ def require_kl_anneal(anneal, algorithm_cfg: dict) -> dict | None:
 class LmoRunner(OnPolicyRunner):
     def __init__(self, env, train_cfg: dict, log_dir: str, device: str, term_names: list[str], max_minutes: float | None,
                  kl_anneal: dict | None = None):
+        """``kl_anneal``: what require_kl_anneal returned for this config (the stages check it before they write the
+        run folder)."""
         super().__init__(env, train_cfg, log_dir=log_dir, device=device)
-        self.kl_anneal = require_kl_anneal(kl_anneal, train_cfg["algorithm"])
+        self.kl_anneal = kl_anneal
         self.configured_desired_kl = getattr(self.alg, "desired_kl", None)  # the value the anneal starts from
         self.max_seconds = None if not max_minutes else float(max_minutes) * 60.0
         self.elapsed_before = 0.0  # training seconds spent in earlier (resumed) sessions

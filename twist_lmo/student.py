@@ -511,7 +511,7 @@ def build_student_runner(cfg: dict, expid: str, device: str, teacher: Teacher) -
     schema = build_schema(cfg, Robot.load(cfg["env"]["mjcf"]))
     check_teacher_compatible(cfg, schema, teacher)  # before anything is built or written
     runner_cfg = student_runner_cfg(cfg, teacher)
-    require_kl_anneal(t.get("kl_anneal"), runner_cfg["algorithm"])
+    kl_anneal = require_kl_anneal(t.get("kl_anneal"), runner_cfg["algorithm"])
     env, d = make_run_env(cfg, expid)
     write_text(d / "teacher.json", json.dumps(teacher.ref, indent=1))
     algo = cfg["student"]["algo"]
@@ -521,7 +521,7 @@ def build_student_runner(cfg: dict, expid: str, device: str, teacher: Teacher) -
     term_names = [name for name, *_ in env.reward_terms]
     save_ds = bool(cfg["student"]["dagger"].get("save_dataset", True))
     runner = StudentRunner(vec, runner_cfg, str(d), device, term_names, t["max_minutes"], save_dataset=save_ds,
-                           kl_anneal=t.get("kl_anneal"))
+                           kl_anneal=kl_anneal)
     if algo == "distill":
         runner.alg.load_teacher(teacher.checkpoint_data["actor_state_dict"])
     return runner, env

@@ -72,13 +72,13 @@ def check_symmetry(runner_cfg: dict) -> None:
 def build_runner(cfg: dict, expid: str, device: str) -> tuple[LmoRunner, LmoEnv]:
     t = cfg["train"]
     check_symmetry(t["runner"])  # before the run folder is written
-    require_kl_anneal(t.get("kl_anneal"), t["runner"]["algorithm"])  # runs saved before session 24 lack the key
+    kl_anneal = require_kl_anneal(t.get("kl_anneal"), t["runner"]["algorithm"])  # runs saved before session 24 lack the key
     env, d = make_run_env(cfg, expid)
     vec = RslVecEnv(env, device=device)
     runner_cfg = dict(t["runner"])
     term_names = [name for name, *_ in env.reward_terms]
     runner = LmoRunner(vec, runner_cfg, log_dir=str(d), device=device, term_names=term_names, max_minutes=t["max_minutes"],
-                         kl_anneal=t.get("kl_anneal"))
+                         kl_anneal=kl_anneal)
     return runner, env
 
 
