@@ -18,7 +18,7 @@ env:
 
 teacher:                            # the run being distilled; expid comes from the command line
   expid: null
-  checkpoint: null                  # null = the teacher's latest model_<iter>.pt; N = model_N.pt (pinned in teacher.json)
+  checkpoint: null                  # null = the teacher's selected checkpoint (selected.json), else its latest; N = model_N.pt (pinned in teacher.json)
 
 train:
   seed: 2

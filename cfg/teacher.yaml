@@ -10,6 +10,11 @@ train:
                                     #   adaptive learning rate shrinks and the last checkpoint is a settled one. Off: with
                                     #   {from: 0.85, desired_kl: 0.002}, t41 and t42 (session 24) passed +15 and -3 lmo_basic
                                     #   runs of 70 from their last checkpoint before it to the final one (docs/teacher.md)
+  select:                           # the run ends by running the suite on its last checkpoints, on validation seeds 1000..
+    checkpoints: 6                  #   that no evaluation uses, and hands the best on in selected.json (eval, export and
+    seeds: 10                       #   students take it): t43's last six checkpoints passed 56-66 of 70 lmo_basic runs
+    suite: cfg/suites/lmo_basic.yaml  # (10 seeds), ranked nearly alike by ten other seeds (twist_lmo/selection.py,
+    reserve_minutes: 2.0            #   docs/teacher.md session 26). Its time comes out of max_minutes. null: the latest
   eval_interval: 100                # iterations between suite evaluations during training (0 = off)
   eval_suite: cfg/suites/lmo_basic.yaml
   eval_seeds: 1

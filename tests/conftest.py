@@ -8,6 +8,7 @@ os.environ.setdefault("TWIST_LMO_LOGS", tempfile.mkdtemp(prefix="twist_lmo_test_
 import pytest  # noqa: E402
 
 from twist_lmo.config import load_config  # noqa: E402
+from tiny_runs import TINY_SUITE  # noqa: E402
 
 
 @pytest.fixture
@@ -18,3 +19,11 @@ def cfg():
 @pytest.fixture
 def teacher_cfg():
     return load_config("teacher", ["env.threads=1"])
+
+
+@pytest.fixture
+def tiny_suite(tmp_path):
+    """tiny_runs.TINY_SUITE written to a file: its path."""
+    p = tmp_path / "tiny.yaml"
+    p.write_text(TINY_SUITE)
+    return p

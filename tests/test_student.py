@@ -125,6 +125,13 @@ def test_dagger_end_to_end_beta_schedule_bound_and_failures(logs):
     assert load_actor("s_dagger").obs_groups == ["policy"]
 
 
+def test_a_student_run_ends_with_its_checkpoint_selection(logs):
+    select = f"train.select={{checkpoints: 2, seeds: 1, suite: {logs / 'stand.yaml'}, reserve_minutes: 0}}"
+    assert run_student("s_select", "train.max_iterations=2", "train.runner.save_interval=1", select) == 0
+    record = json.loads((logs / "s_select" / "selected.json").read_text())
+    assert set(record["passed"]) == {"0", "1"} and load_actor("s_select").iteration == record["iteration"]
+
+
 def test_dagger_student_with_a_velocity_estimator_logs_and_aggregates_it_and_still_sees_only_policy(logs):
     assert run_student("s_est", "student.estimator.enabled=true", "train.max_iterations=3", "student.dagger.num_updates=20") == 0
     rows = student_csv(logs / "s_est")
@@ -367,7 +374,7 @@ def test_ablation_tiny_writes_the_table(logs, tmp_path):
 
     out = tmp_path / "ablation.md"
     rc = ablation(["tinyteacher", "--minutes", "0.05", "--seeds", "1", "--variants", "distill-mlp-h0", "--prefix", "tiny",
-                   "--set", "env.num_envs=8", "--set", "env.threads=1", "--set", "train.torch_threads=1", "--set", "train.max_iterations=1",
+                   "--set", "env.num_envs=8", "--set", "env.threads=1", "--set", "train.torch_threads=1", "--set", "train.max_iterations=1", "--set", "train.select=null",
                    "--suite", str(logs / "stand.yaml"), "--suite", str(logs / "table3.yaml"), "--out", str(out)])
     assert rc == 0
     text = out.read_text()

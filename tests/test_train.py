@@ -23,19 +23,6 @@ from tiny_runs import TINY_TEACHER
 
 TINY = [*TINY_TEACHER, "train.runner.save_interval=1"]
 
-SHORT_SUITE = """
-name: tiny
-scenarios:
-  - name: stand
-    segments: [{primitive: stabilize, duration_s: 0.5}]
-    pass: {position_error_m: 0.5}
-  - name: step
-    segments:
-      - {primitive: approach, until: {distance_m: 0.05}, timeout_s: 0.6}
-      - {primitive: stabilize, duration_s: 0.2}
-"""
-
-
 def progress_rows(d):
     with open(d / "progress.csv") as f:
         return list(csv.DictReader(f))
@@ -71,7 +58,7 @@ def test_the_wall_clock_stops_a_run_after_its_last_iteration_is_saved_and_logged
     assert [r["iteration"] for r in progress_rows(d)] == ["0"]
 
 
-def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
+def test_tiny_run_checkpoints_resumes_and_evaluates(tiny_suite):
     assert train.main(["tiny_a", "cpu", *TINY, "train.max_iterations=2", "--fresh"]) == 0
     d = run_dir("tiny_a")
     assert sorted(checkpoints(d)) == [0, 1]
@@ -93,8 +80,7 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tmp_path):
     assert max(checkpoints(d)) == 3
     steps = [int(r["env_steps"]) for r in rows]
     assert steps == [steps[0] * (k + 1) for k in range(4)], steps  # the resumed curve goes on counting env steps
-    suite = tmp_path / "tiny.yaml"
-    suite.write_text(SHORT_SUITE)
+    suite = tiny_suite
     rc = evaluation.main(["tiny_a", "--suite", str(suite), "--seeds", "2", "--threads", "1", "--trace"])
     assert rc in (0, 1)
     report = d / "eval" / "3" / "tiny" / "report.json"  # another suite than the default two: its own folder

@@ -150,7 +150,7 @@ def format_table(meta: dict, teacher: dict | None, rows: list[dict]) -> str:
         "",
         "| variant | algo | policy | history | lmo_basic passes (scenarios / seeds) | stop error mean / worst (m) | "
         "forward pos / yaw | lateral pos / yaw | turn pos / yaw | CoM sway stand / squat (m) | worst gap to teacher | "
-        "train min (iterations) | inference µs/step |",
+        "evaluated checkpoint: train min (iterations) | inference µs/step |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
 

@@ -27,7 +27,7 @@ from twist_lmo.curriculum import MAX_LEVEL, fixed_curriculum
 from twist_lmo.env import LmoEnv, command_spec
 from twist_lmo.mdp import observations as obs_terms
 from twist_lmo.policy import TrainedActor, load_actor
-from twist_lmo.runs import RunError, write_text
+from twist_lmo.runs import RunError, selected_iteration, write_text
 from twist_lmo.scenario import SAMPLE_COLUMNS, RobotSample, ScenarioPlayer
 from twist_lmo.suite import DEFAULT_SUITES, METRICS, Suite, SuiteError, load_suite
 
@@ -48,10 +48,12 @@ def evaluation_config(cfg: dict, num_envs: int, episode_s: float) -> dict:
     return c
 
 
-def run_suites(policy, cfg: dict, suites: list[Suite], seeds: int = 3, threads: int | None = None, trace_dir: Path | None = None) -> dict:
-    """Run every scenario of every suite for ``seeds`` seeds at once; returns the report dict. With ``trace_dir``
-    each run's ticks are also written to ``<trace_dir>/<suite>/<scenario>_seed<k>.csv`` (write_traces)."""
-    jobs = [(s, sc, k) for s in suites for sc in s.scenarios for k in range(seeds)]
+def run_suites(policy, cfg: dict, suites: list[Suite], seeds: int = 3, threads: int | None = None, trace_dir: Path | None = None,
+               first_seed: int = 0) -> dict:
+    """Run every scenario of every suite for ``seeds`` seeds (from ``first_seed`` on) at once; returns the report
+    dict. With ``trace_dir`` each run's ticks are also written to ``<trace_dir>/<suite>/<scenario>_seed<k>.csv``
+    (write_traces)."""
+    jobs = [(s, sc, k) for s in suites for sc in s.scenarios for k in range(first_seed, first_seed + seeds)]
     horizon = max(sc.max_duration_s for _, sc, _ in jobs) + 2.0
     # each run's noise is seeded by its suite, scenario and seed: the same in any mix of suites (``--suite`` alone)
     row_seeds = [zlib.crc32(f"{su.name}/{sc.name}/{k}".encode()) for su, sc, k in jobs]
@@ -82,7 +84,7 @@ def run_suites(policy, cfg: dict, suites: list[Suite], seeds: int = 3, threads: 
                 p.observe(robot_sample(terminal if dones[i] and terminal is not None else s, i, bool(fell[i])))
     if trace_dir is not None:
         write_traces(trace_dir, players, jobs)
-    report: dict = {"seeds": seeds, "wall_s": round(time.time() - t0, 2), "suites": {}}
+    report: dict = {"seeds": seeds, "first_seed": first_seed, "wall_s": round(time.time() - t0, 2), "suites": {}}
     for suite in suites:
         rows = {}
         for sc in suite.scenarios:
@@ -151,8 +153,10 @@ def format_report(report: dict) -> str:
     for name, suite in report["suites"].items():
         rows = suite["scenarios"]
         runs, total = runs_passed(rows), len(rows) * report["seeds"]
-        first = ""
-        if report["seeds"] > VERDICT_SEEDS and all("passed_by_seed" in r for r in rows.values()):  # sim2sim's rows and older reports lack it
+        first, offset = "", report.get("first_seed", 0)  # sim2sim's reports and older ones lack it: seeds from 0
+        if offset:
+            first = f"; seeds {offset}–{offset + report['seeds'] - 1}"
+        elif report["seeds"] > VERDICT_SEEDS and all("passed_by_seed" in r for r in rows.values()):  # sim2sim's rows and older reports lack it
             first = f"; seeds 0–{VERDICT_SEEDS - 1}: {runs_passed(rows, VERDICT_SEEDS)}/{len(rows) * VERDICT_SEEDS}"
         lines.append(f"### {name} ({'PASS' if suite['passed'] else 'FAIL'}, {report['seeds']} seeds; {runs}/{total} runs pass{first})\n")
         lines.append("| scenario | result | seeds | " + " | ".join(SHOWN) + " | failures |")
@@ -270,7 +274,8 @@ def load_target(target: str, checkpoint: int | None):
         policy = ExportedPolicyAdapter.load(path)
         return policy, path, f"exported policy {path}"
     policy = load_actor(target, checkpoint)
-    return policy, policy.run_dir, f"{policy.run_dir.name} checkpoint {policy.checkpoint.name}"
+    chosen = " (the run's selected checkpoint)" if checkpoint is None and selected_iteration(policy.run_dir) is not None else ""
+    return policy, policy.run_dir, f"{policy.run_dir.name} checkpoint {policy.checkpoint.name}{chosen}"
 
 
 if __name__ == "__main__":

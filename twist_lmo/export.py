@@ -485,7 +485,7 @@ def export(
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m twist_lmo.export", description=__doc__.splitlines()[0])
     p.add_argument("target", help="experiment id or run folder")
-    p.add_argument("checkpoint", nargs="?", type=int, default=None, help="iteration (default: the latest checkpoint)")
+    p.add_argument("checkpoint", nargs="?", type=int, default=None, help="iteration (default: the run's selected checkpoint, selected.json, else the latest)")
     p.add_argument("--out", default=None, help="output folder (default <run>/exported)")
     p.add_argument("--steps", type=int, default=1000, help="parity rollout length in control steps (default 1000)")
     p.add_argument("--envs", type=int, default=4, help="parity rollout envs (default 4)")

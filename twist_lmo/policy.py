@@ -15,7 +15,7 @@ import torch
 from rsl_rl.utils import resolve_class
 from tensordict import TensorDict
 
-from twist_lmo.runs import checkpoint_path, existing_run, load_checkpoint, load_run_config, load_run_schema
+from twist_lmo.runs import chosen_checkpoint, existing_run, load_checkpoint, load_run_config, load_run_schema
 from twist_lmo.schema import ObsSchema
 
 
@@ -68,7 +68,7 @@ def load_actor(expid_or_dir: str | Path, iteration: int | None = None, device: s
     d = Path(expid_or_dir) if Path(expid_or_dir).is_dir() else existing_run(str(expid_or_dir))
     cfg = load_run_config(d)
     schema = load_run_schema(d)
-    ckpt = checkpoint_path(d, iteration)
+    ckpt = chosen_checkpoint(d, iteration)  # None: the run's selected checkpoint, else its latest
     data = load_checkpoint(ckpt, map_location=device)
     runner_cfg = cfg["train"]["runner"]
     num_actions = int(schema.meta["num_actions"])

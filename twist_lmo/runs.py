@@ -1,7 +1,9 @@
 """Run folders: ``logs/<expid>/`` with the resolved config, the schema, checkpoints and reports.
 
 Checkpoints are written atomically (temp file in the same folder, fsync, rename), so a run killed at any moment
-leaves only complete ``model_<iter>.pt`` files, and the latest of them is where a re-run resumes.
+leaves only complete ``model_<iter>.pt`` files, and the latest of them is where a re-run resumes. A run that ended
+with a checkpoint selection (twist_lmo/selection.py) names in ``selected.json`` the checkpoint it hands on: what
+the evaluation, the export and a student take when no iteration is given.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from twist_lmo.schema import ObsSchema
 LOGS_DIR = Path(os.environ.get("TWIST_LMO_LOGS", PROJECT_ROOT / "logs"))
 _EXPID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 _CKPT = re.compile(r"^model_(\d+)\.pt$")
+SELECTION_FILE = "selected.json"
 
 
 class RunError(ValueError):
@@ -65,6 +68,38 @@ def checkpoint_path(d: Path, iteration: int | None = None) -> Path:
     if iteration not in ckpts:
         raise RunError(f"run {d.name} has no checkpoint {iteration}; available: {list(ckpts)}")
     return ckpts[iteration]
+
+
+def selected_iteration(d: Path) -> int | None:
+    """The iteration the run's checkpoint selection chose, or None where it made none."""
+    p = d / SELECTION_FILE
+    if not p.is_file():
+        return None
+    try:
+        iteration = json.loads(p.read_text())["iteration"]
+    except (ValueError, KeyError, TypeError) as e:
+        raise RunError(f"{p} is not a checkpoint selection ({type(e).__name__}: {e}): delete it, or run python -m twist_lmo.selection {d.name}") from e
+    if not isinstance(iteration, int) or iteration not in checkpoints(d):
+        raise RunError(f"{p} selects checkpoint {iteration!r}, which {d} does not hold: delete it, or run python -m twist_lmo.selection {d.name}")
+    return iteration
+
+
+def chosen_checkpoint(d: Path, iteration: int | None = None) -> Path:
+    """The checkpoint a run hands on: ``iteration`` if given, else the selected one, else the latest."""
+    return checkpoint_path(d, selected_iteration(d) if iteration is None else iteration)
+
+
+def write_selection(d: Path, record: dict) -> None:
+    write_text(d / SELECTION_FILE, json.dumps(record, indent=1))
+
+
+def clear_selection(d: Path) -> bool:
+    """Forget a selection (a resumed run trains on past it); returns whether there was one."""
+    p = d / SELECTION_FILE
+    if p.is_file():
+        p.unlink()
+        return True
+    return False
 
 
 def save_checkpoint(obj: dict, path: Path) -> None:

@@ -1,7 +1,8 @@
 """Student training: ``python -m twist_lmo.student <expid> <teacher_expid> [device] [key=value ...] [--fresh]``.
 
-Distils a teacher run (``logs/<teacher_expid>/``, latest checkpoint or ``teacher.checkpoint=N``) into a deployable
-student whose actor sees only the ``policy`` observation group (with its own ``env.short_history_length``). Saves
+Distils a teacher run (``logs/<teacher_expid>/``: its selected checkpoint, else its latest, or ``teacher.checkpoint=N``)
+into a deployable student whose actor sees only the ``policy`` observation group (with its own
+``env.short_history_length``). Saves
 into ``logs/<expid>/`` like the teacher (config.yaml, schema.json, model_<iter>.pt, progress.csv) plus
 ``teacher.json`` (the teacher run and pinned checkpoint) and ``student.csv`` (BC weight / beta / losses per
 iteration). Re-running an existing expid resumes it from its latest checkpoint, with the same teacher checkpoint.
@@ -37,7 +38,7 @@ from twist_lmo.robot import Robot, resolve_path
 from twist_lmo.runner import LmoRunner, require_kl_anneal
 from twist_lmo.runs import (
     RunError,
-    checkpoint_path,
+    chosen_checkpoint,
     checkpoints,
     existing_run,
     load_checkpoint,
@@ -46,8 +47,9 @@ from twist_lmo.runs import (
     write_text,
 )
 from twist_lmo.schema import ObsGroup, ObsSchema, SchemaMismatch
+from twist_lmo.selection import training_minutes
 from twist_lmo.student_algos import TEACHER_ACTION, DAgger
-from twist_lmo.train import check_device, make_run_env, parse_stage_args, prepare_run
+from twist_lmo.train import check_device, finish_run, make_run_env, parse_stage_args, prepare_run
 from twist_lmo.vecenv import RslVecEnv
 
 ALGOS = ("rlbc", "dagger", "distill")
@@ -89,10 +91,11 @@ class Teacher:
 
 
 def teacher_ref(expid: str, iteration: int | None) -> dict:
-    """The teacher run and the concrete checkpoint a student uses (``iteration`` None = latest)."""
+    """The teacher run and the concrete checkpoint a student uses (``iteration`` None: the run's selected
+    checkpoint, else its latest)."""
     try:
         d = existing_run(expid)
-        ckpt = checkpoint_path(d, iteration)
+        ckpt = chosen_checkpoint(d, iteration)
     except RunError as e:
         raise RunError(f"teacher: {e}") from None
     it = int(ckpt.stem.split("_")[1])
@@ -512,6 +515,7 @@ def build_student_runner(cfg: dict, expid: str, device: str, teacher: Teacher) -
     check_teacher_compatible(cfg, schema, teacher)  # before anything is built or written
     runner_cfg = student_runner_cfg(cfg, teacher)
     kl_anneal = require_kl_anneal(t.get("kl_anneal"), runner_cfg["algorithm"])
+    minutes = training_minutes(t)
     env, d = make_run_env(cfg, expid)
     write_text(d / "teacher.json", json.dumps(teacher.ref, indent=1))
     algo = cfg["student"]["algo"]
@@ -520,7 +524,7 @@ def build_student_runner(cfg: dict, expid: str, device: str, teacher: Teacher) -
                         estimate_columns=columns)
     term_names = [name for name, *_ in env.reward_terms]
     save_ds = bool(cfg["student"]["dagger"].get("save_dataset", True))
-    runner = StudentRunner(vec, runner_cfg, str(d), device, term_names, t["max_minutes"], save_dataset=save_ds,
+    runner = StudentRunner(vec, runner_cfg, str(d), device, term_names, minutes, save_dataset=save_ds,
                            kl_anneal=kl_anneal)
     if algo == "distill":
         runner.alg.load_teacher(teacher.checkpoint_data["actor_state_dict"])
@@ -567,6 +571,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         why = runner.learn_until_done(remaining)
         print(f"stopped: {why}; checkpoints in {d}", flush=True)
+        finish_run(cfg, args.expid, device)
     except (ConfigError, RunError, SchemaMismatch) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -1,7 +1,8 @@
 """Teacher training: ``python -m twist_lmo.train <expid> [device] [key=value ...] [--fresh]``.
 
 Re-running an existing expid resumes from its latest checkpoint with the saved config (command-line overrides
-still apply on top, e.g. a longer ``train.max_minutes``); ``--fresh`` starts over in an empty folder.
+still apply on top, e.g. a longer ``train.max_minutes``); ``--fresh`` starts over in an empty folder. With
+``train.select`` the run ends by choosing among its last checkpoints on validation seeds (twist_lmo/selection.py).
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ import torch
 from twist_lmo.config import ConfigError, load_config, merge, parse_override
 from twist_lmo.env import LmoEnv
 from twist_lmo.runner import LmoRunner, require_kl_anneal, set_torch_threads
-from twist_lmo.runs import RunError, checkpoint_path, checkpoints, load_run_config, run_dir, save_run_files
+from twist_lmo.runs import RunError, checkpoint_path, checkpoints, clear_selection, load_run_config, run_dir, save_run_files
+from twist_lmo.selection import require_select, select_checkpoint, training_minutes
 from twist_lmo.vecenv import RslVecEnv
 
 
@@ -73,19 +75,23 @@ def build_runner(cfg: dict, expid: str, device: str) -> tuple[LmoRunner, LmoEnv]
     t = cfg["train"]
     check_symmetry(t["runner"])  # before the run folder is written
     kl_anneal = require_kl_anneal(t.get("kl_anneal"), t["runner"]["algorithm"])  # runs saved before session 24 lack the key
+    minutes = training_minutes(t)
     env, d = make_run_env(cfg, expid)
     vec = RslVecEnv(env, device=device)
     runner_cfg = dict(t["runner"])
     term_names = [name for name, *_ in env.reward_terms]
-    runner = LmoRunner(vec, runner_cfg, log_dir=str(d), device=device, term_names=term_names, max_minutes=t["max_minutes"],
+    runner = LmoRunner(vec, runner_cfg, log_dir=str(d), device=device, term_names=term_names, max_minutes=minutes,
                          kl_anneal=kl_anneal)
     return runner, env
 
 
 def prepare_run(runner: LmoRunner, cfg: dict, expid: str, device: str, resuming: bool, wrap_eval=None) -> int:
-    """Resume from the latest checkpoint if asked, register the periodic suite evaluation (optionally wrapped),
-    and return the number of iterations left to train. Shared by the teacher and the student."""
+    """Resume from the latest checkpoint if asked (a run that trains on voids its checkpoint selection), register
+    the periodic suite evaluation (optionally wrapped), and return the number of iterations left to train. Shared
+    by the teacher and the student."""
     if resuming:
+        if clear_selection(run_dir(expid)):
+            print(f"{expid}: the earlier checkpoint selection is void (the run trains on); a new one ends the run", flush=True)
         ckpt = checkpoint_path(run_dir(expid))
         runner.load(str(ckpt), map_location=device)
         print(f"resuming {expid} from {ckpt.name} (iteration {runner.current_learning_iteration})", flush=True)
@@ -96,6 +102,13 @@ def prepare_run(runner: LmoRunner, cfg: dict, expid: str, device: str, resuming:
         evaluate = periodic_evaluation(cfg, expid, device)
         runner.periodic.append((every, wrap_eval(evaluate) if wrap_eval else evaluate))
     return max(int(cfg["train"]["max_iterations"]) - runner.iterations_done(), 0)
+
+
+def finish_run(cfg: dict, expid: str, device: str) -> None:
+    """End a trained run with its checkpoint selection, where configured. Shared by the teacher and the student."""
+    select = require_select(cfg["train"].get("select"))
+    if select:
+        select_checkpoint(expid, select, device)
 
 
 def parse_stage_args(prog: str, doc: str, argv: list[str] | None, positionals: tuple[str, ...] = (), **extra):
@@ -127,6 +140,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"training {args.expid} on {device}: {env.num_envs} envs, up to {remaining} iterations, {cfg['train']['max_minutes']} min", flush=True)
         why = runner.learn_until_done(remaining)
         print(f"stopped: {why}; checkpoints in {run_dir(args.expid)}", flush=True)
+        finish_run(cfg, args.expid, device)
     except (ConfigError, RunError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
