@@ -31,6 +31,8 @@ def test_the_selection_reserve_comes_out_of_the_wall_clock():
     assert selection.training_minutes({"max_minutes": 60, "select": None}) == 60
     assert selection.training_minutes({"max_minutes": 60}) == 60  # a run saved before session 26
     assert selection.training_minutes({"max_minutes": None, "select": select}) is None  # bounded by iterations
+    assert selection.describe_budget({"max_minutes": 60, "select": select}) == "60 min (58 training, 2 checkpoint selection)"
+    assert selection.describe_budget({"max_minutes": 30, "select": None}) == "30 min"
 
 
 def test_a_later_seed_range_runs_the_same_runs_as_a_longer_evaluation(tiny_suite):

@@ -57,6 +57,14 @@ def training_minutes(train_cfg: dict) -> float | None:
     return left
 
 
+def describe_budget(train_cfg: dict) -> str:
+    """The wall clock for the console: ``60 min (58 training, 2 checkpoint selection)``."""
+    limit, training = train_cfg["max_minutes"], training_minutes(train_cfg)
+    if not limit:
+        return "no time limit"
+    return f"{limit:g} min" if training == limit else f"{limit:g} min ({training:g} training, {limit - training:g} checkpoint selection)"
+
+
 def best_checkpoint(passed: dict[int, int]) -> int:
     """The iteration passing most validation runs; of equals, the latest."""
     return max(passed, key=lambda it: (passed[it], it))

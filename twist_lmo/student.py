@@ -47,7 +47,7 @@ from twist_lmo.runs import (
     write_text,
 )
 from twist_lmo.schema import ObsGroup, ObsSchema, SchemaMismatch
-from twist_lmo.selection import training_minutes
+from twist_lmo.selection import describe_budget, training_minutes
 from twist_lmo.student_algos import TEACHER_ACTION, DAgger
 from twist_lmo.train import check_device, finish_run, make_run_env, parse_stage_args, prepare_run
 from twist_lmo.vecenv import RslVecEnv
@@ -566,7 +566,7 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"student {args.expid} ({s['algo']}, {s['policy']}, history {cfg['env']['short_history_length']}) from teacher "
             f"{ref['expid']} {ref['checkpoint']} on {device}: {env.num_envs} envs, up to {remaining} iterations, "
-            f"{t['max_minutes']} min; {'BC weight' if s['algo'] == 'rlbc' else 'beta'}: {sched}; curriculum level {env.curriculum.level:.2f}",
+            f"{describe_budget(t)}; {'BC weight' if s['algo'] == 'rlbc' else 'beta'}: {sched}; curriculum level {env.curriculum.level:.2f}",
             flush=True,
         )
         why = runner.learn_until_done(remaining)

@@ -18,7 +18,7 @@ from twist_lmo.config import ConfigError, load_config, merge, parse_override
 from twist_lmo.env import LmoEnv
 from twist_lmo.runner import LmoRunner, require_kl_anneal, set_torch_threads
 from twist_lmo.runs import RunError, checkpoint_path, checkpoints, clear_selection, load_run_config, run_dir, save_run_files
-from twist_lmo.selection import require_select, select_checkpoint, training_minutes
+from twist_lmo.selection import describe_budget, require_select, select_checkpoint, training_minutes
 from twist_lmo.vecenv import RslVecEnv
 
 
@@ -137,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg, resuming = resolve_run_config(args.expid, args.config, args.overrides, args.fresh)
         runner, env = build_runner(cfg, args.expid, device)
         remaining = prepare_run(runner, cfg, args.expid, device, resuming)
-        print(f"training {args.expid} on {device}: {env.num_envs} envs, up to {remaining} iterations, {cfg['train']['max_minutes']} min", flush=True)
+        print(f"training {args.expid} on {device}: {env.num_envs} envs, up to {remaining} iterations, {describe_budget(cfg['train'])}", flush=True)
         why = runner.learn_until_done(remaining)
         print(f"stopped: {why}; checkpoints in {run_dir(args.expid)}", flush=True)
         finish_run(cfg, args.expid, device)
