@@ -33,6 +33,7 @@ def test_the_selection_reserve_comes_out_of_the_wall_clock():
     assert selection.training_minutes({"max_minutes": None, "select": select}) is None  # bounded by iterations
     assert selection.describe_budget({"max_minutes": 60, "select": select}) == "60 min (58 training, 2 checkpoint selection)"
     assert selection.describe_budget({"max_minutes": 30, "select": None}) == "30 min"
+    assert selection.training_minutes({"max_minutes": "1e-6", "select": None}) == 1e-6  # YAML reads 1e-6 as a string
 
 
 def test_a_later_seed_range_runs_the_same_runs_as_a_longer_evaluation(tiny_suite):

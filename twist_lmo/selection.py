@@ -18,7 +18,7 @@ import argparse
 import sys
 import time
 
-from twist_lmo.config import ConfigError, load_config, require_positive
+from twist_lmo.config import ConfigError, load_config
 from twist_lmo.env import command_spec
 from twist_lmo.eval import run_suites, runs_passed
 from twist_lmo.policy import load_actor
@@ -47,10 +47,15 @@ def require_select(select) -> dict | None:
 def training_minutes(train_cfg: dict) -> float | None:
     """The wall clock the training loop may use: ``train.max_minutes`` less the selection's reserve."""
     limit, select = train_cfg["max_minutes"], require_select(train_cfg.get("select"))  # runs saved before session 26 lack it
-    if not limit or not select:
+    if not limit:
         return limit
-    require_positive(train_cfg, "max_minutes")
-    left = float(limit) - float(select["reserve_minutes"])
+    try:
+        limit = float(limit)  # a command line's 1e-6 is YAML's string
+    except (TypeError, ValueError):
+        raise ConfigError(f"config key 'train.max_minutes' must be a number of minutes or null, got {limit!r}") from None
+    if not select or limit <= 0:
+        return limit
+    left = limit - float(select["reserve_minutes"])
     if left <= 0:
         raise ConfigError(f"config key 'train.max_minutes' ({limit}) leaves no training time after "
                           f"train.select.reserve_minutes ({select['reserve_minutes']})")
@@ -59,7 +64,8 @@ def training_minutes(train_cfg: dict) -> float | None:
 
 def describe_budget(train_cfg: dict) -> str:
     """The wall clock for the console: ``60 min (58 training, 2 checkpoint selection)``."""
-    limit, training = train_cfg["max_minutes"], training_minutes(train_cfg)
+    training = training_minutes(train_cfg)
+    limit = float(train_cfg["max_minutes"] or 0)
     if not limit:
         return "no time limit"
     return f"{limit:g} min" if training == limit else f"{limit:g} min ({training:g} training, {limit - training:g} checkpoint selection)"
