@@ -80,8 +80,7 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tiny_suite):
     assert max(checkpoints(d)) == 3
     steps = [int(r["env_steps"]) for r in rows]
     assert steps == [steps[0] * (k + 1) for k in range(4)], steps  # the resumed curve goes on counting env steps
-    suite = tiny_suite
-    rc = evaluation.main(["tiny_a", "--suite", str(suite), "--seeds", "2", "--threads", "1", "--trace"])
+    rc = evaluation.main(["tiny_a", "--suite", str(tiny_suite), "--seeds", "2", "--threads", "1", "--trace"])
     assert rc in (0, 1)
     report = d / "eval" / "3" / "tiny" / "report.json"  # another suite than the default two: its own folder
     assert report.is_file() and (report.parent / "report.md").is_file()
@@ -106,14 +105,14 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tiny_suite):
     assert all(np.isfinite(list(v.values())).all() for v in held.values())
     assert probe.main(["tiny_a", "--hold", "1.0"]) == 2  # shorter than the reference ramp: refused
     # an ablation: the policy blind to a term writes its own report; an unknown term is named
-    assert evaluation.main(["tiny_a", "--suite", str(suite), "--seeds", "1", "--threads", "1", "--blind", "heading_error"]) in (0, 1)
+    assert evaluation.main(["tiny_a", "--suite", str(tiny_suite), "--seeds", "1", "--threads", "1", "--blind", "heading_error"]) in (0, 1)
     assert (d / "eval" / "3" / "tiny" / "blind-heading_error" / "report.json").is_file()
     state = SimpleNamespace(heading_error=np.array([0.3, -0.2]))
     with evaluation.blinded(["heading_error"]):
         assert O.TERMS["heading_error"][0](state).shape == O.heading_error(state).shape
         assert not O.TERMS["heading_error"][0](state).any()
     assert O.TERMS["heading_error"][0] is O.heading_error  # the term reads the state again afterwards
-    assert evaluation.main(["tiny_a", "--suite", str(suite), "--blind", "nonsense"]) == 2
+    assert evaluation.main(["tiny_a", "--suite", str(tiny_suite), "--blind", "nonsense"]) == 2
     # checkpoint averaging (an offline experiment): the mean of two checkpoints, in a run folder of its own
     shutil.rmtree(run_dir("tiny_a_mean"), ignore_errors=True)
     assert average.main(["tiny_a", "tiny_a_mean", "9", "2", "3"]) == 0

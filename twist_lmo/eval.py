@@ -153,12 +153,13 @@ def format_report(report: dict) -> str:
     for name, suite in report["suites"].items():
         rows = suite["scenarios"]
         runs, total = runs_passed(rows), len(rows) * report["seeds"]
-        first, offset = "", report.get("first_seed", 0)  # sim2sim's reports and older ones lack it: seeds from 0
+        # sim2sim's reports and older ones lack first_seed (their seeds start at 0) and passed_by_seed
+        seed_note, offset = "", report.get("first_seed", 0)
         if offset:
-            first = f"; seeds {offset}–{offset + report['seeds'] - 1}"
-        elif report["seeds"] > VERDICT_SEEDS and all("passed_by_seed" in r for r in rows.values()):  # sim2sim's rows and older reports lack it
-            first = f"; seeds 0–{VERDICT_SEEDS - 1}: {runs_passed(rows, VERDICT_SEEDS)}/{len(rows) * VERDICT_SEEDS}"
-        lines.append(f"### {name} ({'PASS' if suite['passed'] else 'FAIL'}, {report['seeds']} seeds; {runs}/{total} runs pass{first})\n")
+            seed_note = f"; seeds {offset}–{offset + report['seeds'] - 1}"
+        elif report["seeds"] > VERDICT_SEEDS and all("passed_by_seed" in r for r in rows.values()):
+            seed_note = f"; seeds 0–{VERDICT_SEEDS - 1}: {runs_passed(rows, VERDICT_SEEDS)}/{len(rows) * VERDICT_SEEDS}"
+        lines.append(f"### {name} ({'PASS' if suite['passed'] else 'FAIL'}, {report['seeds']} seeds; {runs}/{total} runs pass{seed_note})\n")
         lines.append("| scenario | result | seeds | " + " | ".join(SHOWN) + " | failures |")
         lines.append("|---|---|---|" + "---|" * len(SHOWN) + "---|")
         for sc, r in rows.items():

@@ -22,7 +22,7 @@ from twist_lmo.config import ConfigError, load_config
 from twist_lmo.env import command_spec
 from twist_lmo.eval import run_suites, runs_passed
 from twist_lmo.policy import load_actor
-from twist_lmo.runs import RunError, checkpoints, existing_run, load_run_config, write_selection
+from twist_lmo.runs import SELECTION_FILE, RunError, checkpoints, existing_run, load_run_config, write_selection
 from twist_lmo.suite import SuiteError, load_suite
 
 VALIDATION_FIRST_SEED = 1000
@@ -98,7 +98,7 @@ def select_checkpoint(expid: str, select: dict, device: str = "cpu", threads: in
               "passed": {str(it): n for it, n in passed.items()}, "wall_s": round(time.time() - t0, 1)}
     write_selection(d, record)
     print(f"selected {expid} checkpoint {best} ({passed[best]}/{record['runs']}; the latest, {iterations[-1]}, "
-          f"{passed[iterations[-1]]}) in {record['wall_s']:.0f} s: {d / 'selected.json'}", flush=True)
+          f"{passed[iterations[-1]]}) in {record['wall_s']:.0f} s: {d / SELECTION_FILE}", flush=True)
     return record
 
 
