@@ -44,7 +44,9 @@ train:
     algorithm:
       class_name: twist_lmo.ppo:LmoPPO  # rsl-rl's PPO, minus the actor pass its symmetry extension makes only to log
       # bf16 autocast (rsl-rl's use_mixed_precision) with 3 epochs runs the loop at 0.63 of raw physics (these fp32
-      # 5 epochs: 0.43), but its 60-min teacher t14 passed 14/21 lmo_basic seeds against t12's 17/21 (docs/teacher.md)
+      # 5 epochs: 0.43), but its 60-min teacher t14 passed 14/21 lmo_basic seeds against t12's 17/21; with these 5
+      # epochs it cuts the update's time by 40 % on an AVX-512-BF16 host; its teacher t46 (1,443 iterations) passed
+      # 126/140 lmo_basic runs, inside the fp32 runs' 125-132, walking 20 % slow (docs/teacher.md, session 27)
       use_mixed_precision: false
       num_learning_epochs: 5
       num_mini_batches: 4
