@@ -6,7 +6,7 @@
   randomization, upper-body stream) and naive_loop_steps_per_s (a Python loop of mj_step over N MjData).
 - train: train_steps_per_s of the whole training loop (collection + PPO update) with the teacher config (plus any
   ``key=value`` overrides), next to raw_physics_steps_per_s at the same N and threads, and the share of the loop's
-  time each half took.
+  time each half took, also in seconds per iteration.
 - policy: batch-1 latency of an exported controller (see twist_lmo/deploy_bench.py).
 
 Counts are control steps (one env advanced by ``decimation`` physics substeps).
@@ -132,6 +132,9 @@ def bench_train(num_envs: int | None, threads: int, iterations: int = 3, device:
         "train_over_raw": round(train_rate / raw, 3),
         "collection_share": round(collect / (collect + learn), 3) if times else None,
         "update_share": round(learn / (collect + learn), 3) if times else None,
+        # seconds per iteration: the update's own cost, comparable across flags when the host's speed moves the rates
+        "collection_s_per_iteration": round(collect / len(times), 3) if times else None,
+        "update_s_per_iteration": round(learn / len(times), 3) if times else None,
         "device": device,
         "overrides": list(overrides),
     }
