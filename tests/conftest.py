@@ -27,3 +27,18 @@ def tiny_suite(tmp_path):
     p = tmp_path / "tiny.yaml"
     p.write_text(TINY_SUITE)
     return p
+
+
+@pytest.fixture
+def refused_before_writing(capsys):
+    """``run(expid, *overrides)``: the teacher stage on those overrides exits 2 and writes no run folder; returns
+    its stderr, for the test to find the message in."""
+    from twist_lmo import train  # noqa: PLC0415
+    from twist_lmo.runs import run_dir  # noqa: PLC0415
+
+    def run(expid: str, *overrides: str) -> str:
+        assert train.main([expid, "cpu", *overrides, "--fresh"]) == 2
+        assert not run_dir(expid).exists()
+        return capsys.readouterr().err
+
+    return run

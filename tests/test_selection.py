@@ -86,11 +86,9 @@ def test_a_run_ends_with_its_selection_which_eval_and_students_take(tiny_suite, 
     ("train.select.reserve_minutes=-1", "'train.select.reserve_minutes' must be >= 0, got -1"),
     ("train.max_minutes=1.5", "'train.max_minutes' (1.5) leaves no training time after train.select.reserve_minutes (2.0)"),
 ])
-def test_a_bad_selection_is_refused_naming_the_key_before_anything_is_written(override, message, capsys):
+def test_a_bad_selection_is_refused_naming_the_key_before_anything_is_written(override, message, refused_before_writing):
     base = [o for o in TINY_TEACHER if o != "train.select=null"]
-    assert train.main(["tiny_sel_bad", "cpu", *base, override, "--fresh"]) == 2
-    assert message in capsys.readouterr().err
-    assert not run_dir("tiny_sel_bad").exists()
+    assert message in refused_before_writing("tiny_sel_bad", *base, override)
 
 
 def test_the_default_config_selects_on_lmo_basic():

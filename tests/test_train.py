@@ -173,10 +173,9 @@ def test_cuda_device_is_refused_clearly_without_a_gpu(capsys):
     assert "no CUDA GPU" in capsys.readouterr().err
 
 
-def test_symmetry_with_a_recurrent_actor_is_refused_before_anything_is_written(capsys):
-    assert train.main(["tiny_rnn", "cpu", *TINY, "train.runner.actor.class_name=RNNModel", "--fresh"]) == 2
-    assert "symmetry_cfg (left-right augmentation, on by default) does not support the recurrent actor" in capsys.readouterr().err
-    assert not run_dir("tiny_rnn").exists()
+def test_symmetry_with_a_recurrent_actor_is_refused_before_anything_is_written(refused_before_writing):
+    err = refused_before_writing("tiny_rnn", *TINY, "train.runner.actor.class_name=RNNModel")
+    assert "symmetry_cfg (left-right augmentation, on by default) does not support the recurrent actor" in err
 
 
 def test_kl_anneal_lowers_ppos_target_kl_over_the_end_of_the_run():
@@ -201,17 +200,14 @@ def test_kl_anneal_lowers_ppos_target_kl_over_the_end_of_the_run():
     ("train.kl_anneal.desired_kl=0", "'train.kl_anneal' must be null or {from, desired_kl}"),
     ("train.kl_anneal={from: 0.8, desired_kl: 0}", "config key 'train.kl_anneal.desired_kl' must be > 0, got 0"),
 ])
-def test_a_bad_kl_anneal_is_refused_naming_the_key_before_anything_is_written(override, message, capsys):
-    assert train.main(["tiny_kl_bad", "cpu", *TINY, override, "--fresh"]) == 2
-    assert message in capsys.readouterr().err
-    assert not run_dir("tiny_kl_bad").exists()
+def test_a_bad_kl_anneal_is_refused_naming_the_key_before_anything_is_written(override, message, refused_before_writing):
+    assert message in refused_before_writing("tiny_kl_bad", *TINY, override)
 
 
-def test_kl_anneal_needs_the_adaptive_schedule(capsys):
-    assert train.main(["tiny_kl_fixed", "cpu", *TINY, "train.runner.algorithm.schedule=fixed",
-                       "train.kl_anneal={from: 0.8, desired_kl: 0.002}", "--fresh"]) == 2
-    assert "needs PPO's adaptive learning-rate schedule" in capsys.readouterr().err
-    assert not run_dir("tiny_kl_fixed").exists()
+def test_kl_anneal_needs_the_adaptive_schedule(refused_before_writing):
+    err = refused_before_writing("tiny_kl_fixed", *TINY, "train.runner.algorithm.schedule=fixed",
+                                 "train.kl_anneal={from: 0.8, desired_kl: 0.002}")
+    assert "needs PPO's adaptive learning-rate schedule" in err
 
 
 def test_a_report_of_more_than_three_seeds_also_states_the_verdict_of_its_first_three():
