@@ -89,8 +89,10 @@ env:
     track_ang_vel_z_exp: {weight: 1.5, sigma: 0.5}
     # a fine velocity kernel (session 17, t28): σ 0.5 barely sees t27's 0.08 m/s forward lag or its 0.04 m/s drift
     #   while sidestepping; with it lmo_basic 113 of 210 runs at 500/600/725 iterations against t27's 80 at
-    #   500/600/700 (docs/teacher.md)
-    track_lin_vel_xy_fine: {term: track_lin_vel_xy_exp, weight: 1.0, sigma: 0.15}
+    #   500/600/700 (docs/teacher.md). Weight 2 since session 28 (t47): at weight 1 the teachers walked 1-20 % slow
+    #   (t45 0.275 m/s for 0.3, t46 0.241), t47 walks at 0.298 and stops the timed wbvla forward walk 0.038 m off
+    #   at the median (t45 0.250), lmo_basic 131 of 140 runs with 20 seeds (t45 132)
+    track_lin_vel_xy_fine: {term: track_lin_vel_xy_exp, weight: 2.0, sigma: 0.15}
     track_height_exp: {weight: 1.5, sigma: 0.06}
     track_heading_exp: {weight: 1.0, sigma: 0.3}
     track_position_exp: {weight: 1.0, sigma: 0.3}
