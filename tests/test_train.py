@@ -58,7 +58,7 @@ def test_the_wall_clock_stops_a_run_after_its_last_iteration_is_saved_and_logged
     assert [r["iteration"] for r in progress_rows(d)] == ["0"]
 
 
-def test_tiny_run_checkpoints_resumes_and_evaluates(tiny_suite):
+def test_tiny_run_checkpoints_resumes_and_evaluates(tiny_suite, capsys):
     assert train.main(["tiny_a", "cpu", *TINY, "train.max_iterations=2", "--fresh"]) == 0
     d = run_dir("tiny_a")
     assert sorted(checkpoints(d)) == [0, 1]
@@ -113,6 +113,10 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tiny_suite):
         assert not O.TERMS["heading_error"][0](state).any()
     assert O.TERMS["heading_error"][0] is O.heading_error  # the term reads the state again afterwards
     assert evaluation.main(["tiny_a", "--suite", str(tiny_suite), "--blind", "nonsense"]) == 2
+    # two suites of one name would be one entry of the report: refused, naming the files
+    capsys.readouterr()
+    assert evaluation.main(["tiny_a", "--suite", str(tiny_suite), "--suite", str(tiny_suite)]) == 2
+    assert f"suites {tiny_suite}, {tiny_suite} share the name 'tiny'" in capsys.readouterr().err
     # checkpoint averaging (an offline experiment): the mean of two checkpoints, in a run folder of its own
     shutil.rmtree(run_dir("tiny_a_mean"), ignore_errors=True)
     assert average.main(["tiny_a", "tiny_a_mean", "9", "2", "3"]) == 0
