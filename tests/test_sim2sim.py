@@ -24,6 +24,7 @@ from twist_lmo.sim2sim import protocol as P
 from twist_lmo.sim2sim.command_server import KeyPlanner, load_suites, shard_jobs
 from twist_lmo.sim2sim.controller import Privileged
 from twist_lmo.sim2sim.metadata import load_facts
+from twist_lmo.suite import SuiteError
 from twist_lmo.sim2sim.redis_util import INSTALL_HINT, Link, LocalRedis, find_redis_server
 from twist_lmo.sim2sim.world import Physics, World, WorldError
 from tiny_runs import ONE_ITERATION as TINY
@@ -479,6 +480,9 @@ def test_workers_split_the_jobs_exactly_once(exports):
     assert sorted(sum(parts, [])) == sorted(everything) and all(parts)
     loads = [sum(sc.max_duration_s for s, sc, _ in shard_jobs(suites, 2, i, 3)) for i in range(3)]
     assert max(loads) - min(loads) <= max(sc.max_duration_s for s in suites for sc in s.scenarios)
+    # the command server keys its jobs and report by suite name, as eval does: one name twice is refused
+    with pytest.raises(SuiteError, match="share the name 'lmo_basic'"):
+        load_suites(["cfg/suites/lmo_basic.yaml", "cfg/suites/lmo_basic.yaml"], spec)
 
 
 # --- end to end -------------------------------------------------------------------------------------------------

@@ -29,7 +29,7 @@ from twist_lmo.mdp import observations as obs_terms
 from twist_lmo.policy import TrainedActor, load_actor
 from twist_lmo.runs import RunError, selected_iteration, write_text
 from twist_lmo.scenario import SAMPLE_COLUMNS, RobotSample, ScenarioPlayer
-from twist_lmo.suite import DEFAULT_SUITES, METRICS, Suite, SuiteError, load_suite
+from twist_lmo.suite import DEFAULT_SUITES, METRICS, Suite, SuiteError, load_suite, require_distinct_names
 
 
 def evaluation_config(cfg: dict, num_envs: int, episode_s: float) -> dict:
@@ -53,11 +53,7 @@ def run_suites(policy, cfg: dict, suites: list[Suite], seeds: int = 3, threads: 
     """Run every scenario of every suite for ``seeds`` seeds (from ``first_seed`` on) at once; returns the report
     dict. With ``trace_dir`` each run's ticks are also written to ``<trace_dir>/<suite>/<scenario>_seed<k>.csv``
     (write_traces). Suites are told apart by name (the report's keys, the runs' noise), so names must differ."""
-    names = [s.name for s in suites]
-    shared = [n for n in names if names.count(n) > 1]
-    if shared:
-        raise SuiteError(f"suites {', '.join(str(s.path) for s in suites if s.name == shared[0])} share the name "
-                         f"{shared[0]!r}; a report keys its suites by name")
+    require_distinct_names(suites)
     jobs = [(s, sc, k) for s in suites for sc in s.scenarios for k in range(first_seed, first_seed + seeds)]
     horizon = max(sc.max_duration_s for _, sc, _ in jobs) + 2.0
     # each run's noise is seeded by its suite, scenario and seed: the same in any mix of suites (``--suite`` alone)

@@ -150,6 +150,15 @@ def _upper_body(raw, where: str) -> dict:
     return {"clips": list(clips), "speed": float(raw.get("speed", 1.0)), "amplitude": float(raw.get("amplitude", 1.0))}
 
 
+def require_distinct_names(suites) -> None:
+    """Reports (eval's and sim2sim's) key their suites by name, so two suites of one name would be one entry."""
+    names = [s.name for s in suites]
+    shared = [n for n in names if names.count(n) > 1]
+    if shared:
+        raise SuiteError(f"suites {', '.join(str(s.path) for s in suites if s.name == shared[0])} share the name "
+                         f"{shared[0]!r}; a report keys its suites by name")
+
+
 def load_suite(path: str | Path, spec: CommandSpec) -> Suite:
     p = Path(path)
     if not p.is_absolute() and not p.exists():

@@ -32,7 +32,7 @@ from twist_lmo.sim2sim import protocol as P
 from twist_lmo.sim2sim.metadata import ExportFacts, MetadataError, load_facts
 from twist_lmo.sim2sim.redis_util import Down, Link, Refused
 from twist_lmo.sim2sim.sim_server import Logger, robot_keys
-from twist_lmo.suite import DEFAULT_SUITES, SuiteError, load_suite
+from twist_lmo.suite import DEFAULT_SUITES, SuiteError, load_suite, require_distinct_names
 from twist_lmo.upper_body import CLIP_NAMES, clip_pose
 
 CMD_COLUMNS = (
@@ -570,6 +570,7 @@ def build_parser() -> argparse.ArgumentParser:
 def load_suites(paths, spec, only=None):
     """The suites (eval's format), refused up front where a scenario needs more than the protocol carries."""
     suites = [load_suite(s, spec) for s in paths]
+    require_distinct_names(suites)
     lim = P.Limits(spec, (), ())
     for s in suites:
         for sc in s.scenarios:
