@@ -3,12 +3,14 @@ held to the per-stop limit."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from twist_lmo.config import load_config
 from twist_lmo.env import command_spec
 from twist_lmo.scenario import RobotSample, ScenarioPlayer, extra_touchdowns
-from twist_lmo.suite import load_suite
+from twist_lmo.suite import load_suite, require_distinct_names
 
 TWO_STOPS = """
 name: two_stops
@@ -151,3 +153,13 @@ def test_the_final_position_error_splits_along_and_across_the_goal_heading(tmp_p
     assert abs(p.goal_yaw - np.pi / 2) < 1e-9
     assert abs(m["position_error_forward_m"] - 0.2) < 1e-9 and abs(m["position_error_left_m"] - 0.1) < 1e-9
     assert abs(np.hypot(m["position_error_forward_m"], m["position_error_left_m"]) - m["position_error_m"]) < 1e-9
+
+
+def test_every_shipped_suite_loads_with_distinct_names():
+    """A typo in a shipped suite (a key, a primitive, a clip) fails here, not in the middle of a training's eval."""
+    spec = command_spec(load_config("env"))
+    paths = sorted(Path("cfg/suites").glob("*.yaml"))
+    assert {p.stem for p in paths} >= {"lmo_basic", "wbvla_table3", "sway_diagnostic"}
+    suites = [load_suite(p, spec) for p in paths]
+    require_distinct_names(suites)  # (each suite's own scenario names are checked by load_suite)
+    assert all(suite.scenarios for suite in suites)
