@@ -91,7 +91,8 @@ env:
     #   while sidestepping; with it lmo_basic 113 of 210 runs at 500/600/725 iterations against t27's 80 at
     #   500/600/700 (docs/teacher.md). Weight 2 since session 28 (t47): at weight 1 the teachers walked 1-20 % slow
     #   (t45 0.275 m/s for 0.3, t46 0.241), t47 walks at 0.298 and stops the timed wbvla forward walk 0.038 m off
-    #   at the median (t45 0.250), lmo_basic 131 of 140 runs with 20 seeds (t45 132)
+    #   at the median (t45 0.250), lmo_basic 131 of 140 runs with 20 seeds (t45 132); its replicates t48 and t50 walk
+    #   at 0.272 and 0.233 and stop 0.147 and 0.387 m off (session 29): not shown better than weight 1, nor worse
     track_lin_vel_xy_fine: {term: track_lin_vel_xy_exp, weight: 2.0, sigma: 0.15}
     track_height_exp: {weight: 1.5, sigma: 0.06}
     track_heading_exp: {weight: 1.0, sigma: 0.3}

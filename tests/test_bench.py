@@ -1,4 +1,4 @@
-"""``python -m twist_lmo.bench train`` on a tiny run: both rates, and the loop's time split consistently."""
+"""``python -m twist_lmo.bench train`` on a tiny run: both rates, and the loop's time split consistently (physics within collection)."""
 
 from twist_lmo import bench
 from tiny_runs import TINY_TEACHER
@@ -15,3 +15,6 @@ def test_bench_train_splits_the_loop_it_timed_into_collection_and_update():
     # the halves are parts of the timed loop: together they cannot take longer than the wall clock it measured
     wall_s_per_iteration = 8 * 8 / r["train_steps_per_s"]  # TINY_TEACHER: 8 envs x 8 steps per iteration
     assert per_iteration <= wall_s_per_iteration * 1.01 + 0.002
+    # the physics is a part of the collection, and its rate counts the same env steps
+    assert 0 < r["physics_s_per_iteration"] <= r["collection_s_per_iteration"] * 1.01 + 0.002
+    assert r["training_physics_steps_per_s"] >= r["train_steps_per_s"]

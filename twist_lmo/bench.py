@@ -118,9 +118,10 @@ def bench_train(num_envs: int | None, threads: int, iterations: int = 3, device:
         return log(**kw)
 
     runner.logger.log = timed_log
-    t0 = time.perf_counter()
+    physics_before, t0 = env.physics_s, time.perf_counter()
     runner.learn(iterations)
     train_rate = steps_per_iter * iterations / (time.perf_counter() - t0)
+    physics = env.physics_s - physics_before
     collect, learn = (sum(t[i] for t in times) for i in (0, 1))
     raw = raw_physics_rate(cfg, n, env.batch.nthread, 5.0)
     return {
@@ -135,6 +136,10 @@ def bench_train(num_envs: int | None, threads: int, iterations: int = 3, device:
         # seconds per iteration: the update's own cost, comparable across flags when the host's speed moves the rates
         "collection_s_per_iteration": round(collect / len(times), 3) if times else None,
         "update_s_per_iteration": round(learn / len(times), 3) if times else None,
+        # the collection's time inside MuJoCo, and the physics rate at the states training visits (walking, falling,
+        # resetting: more contacts than the standing robots of raw_physics_steps_per_s)
+        "physics_s_per_iteration": round(physics / iterations, 3),
+        "training_physics_steps_per_s": round(steps_per_iter * iterations / physics) if physics > 0 else None,
         "device": device,
         "overrides": list(overrides),
     }

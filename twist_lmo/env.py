@@ -14,6 +14,7 @@ No per-env Python loop runs on this path. Arrays are numpy float64; the rsl-rl a
 from __future__ import annotations
 
 import inspect
+import time
 
 import mujoco
 import mujoco.batch
@@ -220,6 +221,7 @@ class LmoEnv:
         self.push_wrench = np.zeros((n, 6))  # torso wrench of the current push, world frame
         self.push_left = np.zeros(n)  # s it is still held
         self._pushed = False
+        self.physics_s = 0.0  # wall time inside MuJoCo's batch step, summed (bench train: the physics of the states trained on)
         self.episode_sums = {name: np.zeros(n) for name, *_ in self.reward_terms}
         self.curriculum = Curriculum(self.cfg, self.max_episode_length)
         a = self.cfg["env"].get("assist", {"stiffness": 0.0, "damping": 0.0})  # runs saved before the assist existed had none
@@ -369,7 +371,9 @@ class LmoEnv:
         ctrl[:, r.actuator_ids[r.upper_idx]] = self.upper_body.step(self.dt)
         self._apply_pushes()
         self._apply_torso_wrench()
+        t0 = time.perf_counter()
         self.batch.step(nstep=self.decimation, stage=mujoco.mjtStage.mjSTAGE_VEL)
+        self.physics_s += time.perf_counter() - t0
         self.episode_length_buf += 1
         self.gait_phase = np.mod(self.gait_phase + self.dt / self.gait_period, 1.0)
 
