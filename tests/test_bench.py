@@ -1,4 +1,5 @@
-"""``python -m twist_lmo.bench train`` on a tiny run: both rates, and the loop's time split consistently (physics within collection)."""
+"""``python -m twist_lmo.bench train`` on a tiny run: both rates, and the loop's time split consistently (the physics
+within the collection)."""
 
 from twist_lmo import bench
 from tiny_runs import TINY_TEACHER

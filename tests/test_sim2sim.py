@@ -24,9 +24,9 @@ from twist_lmo.sim2sim import protocol as P
 from twist_lmo.sim2sim.command_server import KeyPlanner, load_suites, shard_jobs
 from twist_lmo.sim2sim.controller import Privileged
 from twist_lmo.sim2sim.metadata import load_facts
-from twist_lmo.suite import SuiteError
 from twist_lmo.sim2sim.redis_util import INSTALL_HINT, Link, LocalRedis, find_redis_server
 from twist_lmo.sim2sim.world import Physics, World, WorldError
+from twist_lmo.suite import SuiteError
 from tiny_runs import ONE_ITERATION as TINY
 
 PY = sys.executable
