@@ -47,6 +47,15 @@ def test_a_later_seed_range_runs_the_same_runs_as_a_longer_evaluation(tiny_suite
         (alone,), (_, beside) = (r["suites"]["tiny"]["scenarios"][name]["per_seed"] for r in (second, both))
         assert alone == pytest.approx(beside, rel=1e-5, abs=1e-7)
     assert second["first_seed"] == 1 and "1 seeds; " in evaluation.format_report(second) and "seeds 1–1" in evaluation.format_report(second)
+    # the command line's --first-seed: the same runs, in a folder of their own beside the seeds-0 report
+    argv = ["tiny_seeds", "--suite", str(tiny_suite), "--seeds", "1", "--threads", "1"]
+    assert evaluation.main([*argv, "--first-seed", "1"]) in (0, 1)
+    folder = actor.run_dir / "eval" / str(actor.iteration) / "tiny" / "seeds1-1"
+    rerun = json.loads((folder / "report.json").read_text())
+    for name in ("stand", "step"):
+        (cli,), (direct,) = (r["suites"]["tiny"]["scenarios"][name]["per_seed"] for r in (rerun, second))
+        assert cli == pytest.approx(direct, rel=1e-9)
+    assert rerun["first_seed"] == 1 and evaluation.main([*argv, "--first-seed", "-1"]) == 2
 
 
 def test_a_run_ends_with_its_selection_which_eval_and_students_take(tiny_suite, capsys):

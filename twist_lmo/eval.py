@@ -224,14 +224,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--checkpoint", type=int, default=None)
     p.add_argument("--suite", action="append", default=None, help=f"suite YAML (repeatable; default {', '.join(DEFAULT_SUITES)})")
     p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--first-seed", type=int, default=0,
+                   help="seeds from this one on (a checkpoint selection's are 1000.., selection.VALIDATION_FIRST_SEED)")
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--blind", action="append", default=[], metavar="TERM",
                    help="observation term the policy reads as zeros (repeatable): how much do its results rest on it?")
     p.add_argument("--trace", action="store_true", help="also write each run's ticks to <report folder>/traces/<suite>/<scenario>_seed<k>.csv")
     args = p.parse_args(argv)
     try:
-        if args.seeds < 1:
-            raise ConfigError("--seeds must be >= 1")
+        if args.seeds < 1 or args.first_seed < 0:
+            raise ConfigError(f"--seeds must be >= 1 and --first-seed >= 0, got {args.seeds} and {args.first_seed}")
         policy, out_root, label = load_target(args.target, args.checkpoint)
         cfg = policy.cfg
         spec = command_spec(cfg)
@@ -239,11 +241,14 @@ def main(argv: list[str] | None = None) -> int:
         out = out_root / "eval" / str(policy.iteration)
         if [s.path.resolve() for s in suites] != [(PROJECT_ROOT / x).resolve() for x in DEFAULT_SUITES]:
             out = out / "+".join(s.name for s in suites)  # other suites never overwrite the default report
+        if args.first_seed:
+            out = out / f"seeds{args.first_seed}-{args.first_seed + args.seeds - 1}"  # never over the seeds-0.. report
         if args.blind:
             out = out / ("blind-" + "+".join(args.blind))
             label += f", blind to {', '.join(args.blind)}"
         with blinded(args.blind):
-            report = run_suites(policy, cfg, suites, args.seeds, args.threads, out / "traces" if args.trace else None)
+            report = run_suites(policy, cfg, suites, args.seeds, args.threads, out / "traces" if args.trace else None,
+                                args.first_seed)
     except (ConfigError, RunError, SuiteError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
