@@ -84,7 +84,7 @@ def test_level_stays_within_bounds_and_splits_into_assist_then_disturbance():
 @pytest.mark.parametrize(
     "change, message",
     [({"promote": 0.3, "demote": 0.5}, "demote"), ({"step": 2.0}, "step"), ({"start": 2.5}, "start"),
-     ({"assist_until": 0.5, "disturb_until": 0.4}, "disturb_until")],
+     ({"assist_until": 0.5, "disturb_until": 0.4}, "disturb_until"), ({"calm_share": 1.0}, "calm_share")],
 )
 def test_bad_curriculum_config_names_the_key(change, message):
     with pytest.raises(ConfigError, match=message):
@@ -99,6 +99,23 @@ def test_env_scales_disturbance_with_the_level():
     assert env.assist == 0.0 and env.upper_body.amplitude == 1.0
     env.reset()
     assert np.all(env.upper_body.pose_to != 0.0)  # random poses drawn at full amplitude
+
+
+def test_calm_envs_are_never_disturbed():
+    cfg = load_config("env", ["env.threads=1", "env.curriculum.calm_share=0.5", "env.push.force_n=150",
+                              "env.push.interval_s=[0.02,0.04]", "env.randomization.payloads.probability=1.0"])
+    env = LmoEnv(cfg, num_envs=4, seed=0)
+    env.set_curriculum_level(MAX_LEVEL)
+    env.reset()
+    calm, disturbed = np.arange(2), np.arange(2, 4)
+    payload = env.events.context["payload"]
+    assert np.all(payload[calm] == 0.0) and np.all(np.abs(payload[disturbed]).sum(axis=1) > 0.0)
+    arms = env.upper_body.default
+    for _ in range(10):
+        env.step(np.zeros((4, 12)))
+        np.testing.assert_array_equal(env.upper_body.targets[calm], np.broadcast_to(arms, (2, 11)))
+    assert np.all(env.push_wrench[calm] == 0.0) and np.all(np.abs(env.push_wrench[disturbed]).sum(axis=1) > 0.0)
+    assert np.any(env.upper_body.targets[disturbed] != arms)
 
 
 def test_assist_torque_rights_a_tilted_pelvis():

@@ -11,7 +11,9 @@ the commanded planar speed and yaw rate the robots realise, projected on the com
 One ``level`` in [0, 2] says where training is: assist = clip(1 - level, 0, 1), disturbance = clip(level - 1, 0, 1).
 Two deadlines put a floor under it, as shares of the training budget: the assist is gone by ``assist_until`` and
 the disturbance is full by ``disturb_until``. (t10 never met the promotion rule once unaided, so it ended with the
-disturbance at 0.04 and fell under any payload or push: docs/teacher.md.)
+disturbance at 0.04 and fell under any payload or push: docs/teacher.md.) A ``calm_share`` of the envs is never
+disturbed, so that walking at the commanded speed without pushes, arm motion or payloads, which most of the suite
+asks for, keeps being trained once the others are fully disturbed.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ def upright_assist_torque(rot: np.ndarray, ang_vel_body: np.ndarray, stiffness: 
 def fixed_curriculum(level: float) -> dict:
     """An ``env.curriculum`` config that holds ``level`` (evaluation; runs saved before the curriculum existed)."""
     return {"start": level, "promote": 1.0, "demote": 0.0, "step": 0.0, "max_falls": 1.0, "assist_until": 1.0,
-            "disturb_until": None}
+            "disturb_until": None, "calm_share": 0.0}
 
 
 class Curriculum:
@@ -71,6 +73,7 @@ class Curriculum:
             raise ConfigError(f"config key 'env.curriculum.{e.args[0]}' is missing") from None
         # runs saved before the disturbance deadline existed had none
         self.disturb_until = None if c.get("disturb_until") is None else float(c["disturb_until"])
+        self.calm_share = float(c.get("calm_share", 0.0))  # runs saved before it existed disturbed every env
         self.episode_steps = int(episode_steps)
         self._falls = 0
         self._env_steps = 0
@@ -86,6 +89,8 @@ class Curriculum:
                 f"config key 'env.curriculum.disturb_until' must lie in (assist_until = {self.assist_until:g}, 1] "
                 f"or be null, got {self.disturb_until}"
             )
+        if not 0.0 <= self.calm_share < 1.0:
+            raise ConfigError(f"config key 'env.curriculum.calm_share' must lie in [0, 1), got {self.calm_share}")
         if not 0.0 <= self.level <= MAX_LEVEL:
             raise ConfigError(f"config key 'env.curriculum.start' must lie in [0, {MAX_LEVEL:g}], got {self.level}")
         self._sums = np.zeros(2)
@@ -100,6 +105,10 @@ class Curriculum:
     @property
     def disturbance(self) -> float:
         return float(np.clip(self.level - 1.0, 0.0, 1.0))
+
+    def disturbed_envs(self, num_envs: int) -> np.ndarray:
+        """(num_envs,) 1.0 where the disturbance reaches the env, 0.0 for the calm share (the first envs)."""
+        return (np.arange(num_envs) >= round(self.calm_share * num_envs)).astype(float)
 
     def observe(self, s: State) -> None:
         """Accumulate one control step of tracking and falls (called by the env every step)."""

@@ -224,6 +224,8 @@ class LmoEnv:
         self.physics_s = 0.0  # wall time inside MuJoCo's batch step, summed (bench train: the physics of the states trained on)
         self.episode_sums = {name: np.zeros(n) for name, *_ in self.reward_terms}
         self.curriculum = Curriculum(self.cfg, self.max_episode_length)
+        self.disturbed = self.curriculum.disturbed_envs(n)  # 0 for the calm share: no pushes, arm motion, payloads
+        self.upper_body.weight[:] = self.disturbed
         a = self.cfg["env"].get("assist", {"stiffness": 0.0, "damping": 0.0})  # runs saved before the assist existed had none
         self._assist_gains = (float(a["stiffness"]), float(a["damping"]))
         self._assisted = False
@@ -285,7 +287,7 @@ class LmoEnv:
         self.batch.reset(ids, keyframe=0, stage=mujoco.mjtStage.mjSTAGE_NONE)
         for name, fn, _, params in self.event_terms:
             fn(self.events, ids, rng, **params)
-        self.events.context["payload"][ids] *= self.disturbance
+        self.events.context["payload"][ids] *= self.disturbance * self.disturbed[ids, None]
         self._apply_model_context(ids)
         q = r.default_joint_pos + self._unit_noise(ids, r.num_joints) * self._init_noise
         q[:, r.upper_idx] = r.default_joint_pos[r.upper_idx]
@@ -432,9 +434,9 @@ class LmoEnv:
         due = np.flatnonzero(self.push_timer <= 0)
         if len(due) == 0:
             return
-        k, rng, level = len(due), self.rng, self.disturbance
-        v = p["max_velocity"] * level
-        if v > 0:
+        k, rng, level = len(due), self.rng, self.disturbance * self.disturbed[due]
+        if p["max_velocity"] * self.disturbance > 0:
+            v = p["max_velocity"] * level[:, None]
             qvel = self._qvel[due]
             qvel[:, :2] += rng.uniform(-v, v, (k, 2))
             self._qvel[due] = qvel

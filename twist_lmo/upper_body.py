@@ -90,6 +90,7 @@ class UpperBodyStream:
         self.amp_range = require_range(cfg, "env.upper_body.amplitude", 0.0)
         self.amplitude = self.amp_range[0]
         n = num_envs
+        self.weight = np.ones(n)  # per env, times the amplitude: 0 keeps the env's arms still (the curriculum's calm share)
         self.mode = np.zeros(n, np.int64)
         self.pose_from = np.zeros((n, 11))
         self.pose_to = np.zeros((n, 11))
@@ -121,7 +122,7 @@ class UpperBodyStream:
         mode = np.where(rng.random(n) < self.clip_p, MODE_CLIP, MODE_RANDOM)
         self.mode[ids] = np.where(keep_external, MODE_EXTERNAL, mode)
         self.pose_from[ids] = 0.0
-        self.pose_to[ids] = self._random_pose(n)
+        self.pose_to[ids] = self._random_pose(ids)
         self.pose_t[ids] = 0.0
         self.pose_T[ids] = rng.uniform(*self.cadence, n)
         self.clip_id[ids] = rng.integers(0, len(CLIP_NAMES), n)
@@ -130,8 +131,8 @@ class UpperBodyStream:
         self.clip_noise[ids] = rng.normal(0.0, self.noise, (n, 11))
         self._update(ids)
 
-    def _random_pose(self, n: int) -> np.ndarray:
-        return self.rng.uniform(-1.0, 1.0, (n, 11)) * self.max_dev * self.amplitude
+    def _random_pose(self, ids: np.ndarray) -> np.ndarray:
+        return self.rng.uniform(-1.0, 1.0, (len(ids), 11)) * self.max_dev * (self.amplitude * self.weight[ids, None])
 
     def step(self, dt: float) -> np.ndarray:
         """Advance every env by one control period; returns the (N, 11) joint targets."""
@@ -139,7 +140,7 @@ class UpperBodyStream:
         due = np.flatnonzero(self.pose_t >= self.pose_T)
         if len(due):
             self.pose_from[due] = self.pose_to[due]
-            self.pose_to[due] = self._random_pose(len(due))
+            self.pose_to[due] = self._random_pose(due)
             self.pose_t[due] = 0.0
             self.pose_T[due] = self.rng.uniform(*self.cadence, len(due))
         self.clip_t += dt * self.clip_speed
@@ -153,7 +154,7 @@ class UpperBodyStream:
         a = np.clip(self.pose_t[ids] / self.pose_T[ids], 0.0, 1.0)[:, None]
         a = a * a * (3.0 - 2.0 * a)  # smooth-step: zero velocity at each key
         random_dev = self.pose_from[ids] + (self.pose_to[ids] - self.pose_from[ids]) * a
-        clip_dev = interpolate_clips(self.clip_id[ids], self.clip_t[ids]) * self.amplitude + self.clip_noise[ids]
+        clip_dev = (interpolate_clips(self.clip_id[ids], self.clip_t[ids]) * self.amplitude + self.clip_noise[ids]) * self.weight[ids, None]
         mode = self.mode[ids][:, None]
         dev = np.where(mode == MODE_RANDOM, random_dev, np.where(mode == MODE_CLIP, clip_dev, self.external[ids]))
         self.targets[ids] = np.clip(self.default + dev, self.low, self.high)
