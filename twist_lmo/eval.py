@@ -149,6 +149,11 @@ def runs_passed(scenarios: dict, seeds: int | None = None) -> int:
     return sum(sum(r["passed_by_seed"][:seeds]) for r in scenarios.values())
 
 
+def seed_span(first_seed: int, seeds: int, dash: str = "-") -> str:
+    """'1000-1009': the seeds an evaluation of ``seeds`` seeds from ``first_seed`` runs."""
+    return f"{first_seed}{dash}{first_seed + seeds - 1}"
+
+
 def format_report(report: dict) -> str:
     lines = []
     for name, suite in report["suites"].items():
@@ -157,9 +162,9 @@ def format_report(report: dict) -> str:
         # sim2sim's reports and older ones lack first_seed (their seeds start at 0) and passed_by_seed
         seed_note, offset = "", report.get("first_seed", 0)
         if offset:
-            seed_note = f"; seeds {offset}–{offset + report['seeds'] - 1}"
+            seed_note = f"; seeds {seed_span(offset, report['seeds'], '–')}"
         elif report["seeds"] > VERDICT_SEEDS and all("passed_by_seed" in r for r in rows.values()):
-            seed_note = f"; seeds 0–{VERDICT_SEEDS - 1}: {runs_passed(rows, VERDICT_SEEDS)}/{len(rows) * VERDICT_SEEDS}"
+            seed_note = f"; seeds {seed_span(0, VERDICT_SEEDS, '–')}: {runs_passed(rows, VERDICT_SEEDS)}/{len(rows) * VERDICT_SEEDS}"
         lines.append(f"### {name} ({'PASS' if suite['passed'] else 'FAIL'}, {report['seeds']} seeds; {runs}/{total} runs pass{seed_note})\n")
         lines.append("| scenario | result | seeds | " + " | ".join(SHOWN) + " | failures |")
         lines.append("|---|---|---|" + "---|" * len(SHOWN) + "---|")
@@ -242,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
         if [s.path.resolve() for s in suites] != [(PROJECT_ROOT / x).resolve() for x in DEFAULT_SUITES]:
             out = out / "+".join(s.name for s in suites)  # other suites never overwrite the default report
         if args.first_seed:
-            out = out / f"seeds{args.first_seed}-{args.first_seed + args.seeds - 1}"  # never over the seeds-0.. report
+            out = out / f"seeds{seed_span(args.first_seed, args.seeds)}"  # never over the seeds-0.. report
         if args.blind:
             out = out / ("blind-" + "+".join(args.blind))
             label += f", blind to {', '.join(args.blind)}"

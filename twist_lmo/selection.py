@@ -20,7 +20,7 @@ import time
 
 from twist_lmo.config import ConfigError, load_config
 from twist_lmo.env import command_spec
-from twist_lmo.eval import run_suites, runs_passed
+from twist_lmo.eval import run_suites, runs_passed, seed_span
 from twist_lmo.policy import load_actor
 from twist_lmo.runs import SELECTION_FILE, RunError, checkpoints, existing_run, load_run_config, write_selection
 from twist_lmo.suite import SuiteError, load_suite
@@ -91,7 +91,7 @@ def select_checkpoint(expid: str, select: dict, device: str = "cpu", threads: in
         report = run_suites(actor, actor.cfg, [suite], select["seeds"], threads, first_seed=VALIDATION_FIRST_SEED)
         passed[it] = runs_passed(report["suites"][suite.name]["scenarios"])
         print(f"selection {expid}: checkpoint {it} passes {passed[it]}/{len(suite.scenarios) * select['seeds']} "
-              f"{suite.name} runs on validation seeds {VALIDATION_FIRST_SEED}-{VALIDATION_FIRST_SEED + select['seeds'] - 1}", flush=True)
+              f"{suite.name} runs on validation seeds {seed_span(VALIDATION_FIRST_SEED, select['seeds'])}", flush=True)
     best = best_checkpoint(passed)
     record = {"iteration": best, "checkpoint": f"model_{best}.pt", "suite": str(suite.path), "seeds": select["seeds"],
               "first_seed": VALIDATION_FIRST_SEED, "runs": len(suite.scenarios) * select["seeds"],
