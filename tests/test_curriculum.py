@@ -92,7 +92,7 @@ def test_bad_curriculum_config_names_the_key(change, message):
 
 
 def test_env_scales_disturbance_with_the_level():
-    cfg = load_config("env", ["env.threads=1", "env.upper_body.clip_p=0"])
+    cfg = load_config("env", ["env.threads=1", "env.upper_body.clip_p=0", "env.curriculum.calm_share=0"])
     env = LmoEnv(cfg, num_envs=4, seed=0)
     assert env.assist == 1.0 and env.disturbance == 0.0 and env.upper_body.amplitude == 0.0
     env.set_curriculum_level(MAX_LEVEL)

@@ -201,7 +201,7 @@ def test_falling_robot_terminates():
 
 def test_torso_pushes_are_held_for_their_duration_and_scaled_by_the_disturbance():
     over = ["env.threads=1", "env.push.max_velocity=0", "env.push.force_n=150", "env.push.torque_nm=30", "env.push.interval_s=[0.02,0.02]",
-            "env.push.duration_s=0.06"]
+            "env.push.duration_s=0.06", "env.curriculum.calm_share=0"]
     env = LmoEnv(load_config("env", over), num_envs=64)
     env.set_curriculum_level(2.0)  # full disturbance, no assist
     torso = env.robot.torso_body_id
