@@ -36,10 +36,6 @@ def resolve_path(path: str | Path) -> Path:
     return p if p.is_absolute() else PROJECT_ROOT / p
 
 
-def file_sha256(path: str | Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def mjcf_sha256(path: str | Path) -> str:
     """SHA-256 over an MJCF file and, recursively, the files it includes (the model as authored)."""
     digest = hashlib.sha256()

@@ -70,8 +70,6 @@ class Planner:
         lim = P.Limits.from_facts(facts)
         self.upper_low, self.upper_high = np.asarray(lim.upper_low) + 2e-6, np.asarray(lim.upper_high) - 2e-6
         self.ub_index = [UPPER_JOINTS.index(n) if n in UPPER_JOINTS else -1 for n in facts.upper_joint_names]
-        self.mode: str | None = None
-        self.sim_src: str | None = None
         self.cmd_pushes = 0  # pushes to the command list, for its trim (protocol.rpush_capped)
 
     def upper_targets(self, deviation: np.ndarray | None) -> np.ndarray | None:
@@ -125,8 +123,6 @@ class Planner:
             if n <= 20 or n % 100 == 0:
                 self.log(f"rejected state #{n} ({e.reason}): {e.detail[:200]}")
             return None
-        self.mode = st.mode
-        self.sim_src = st.src
         return st
 
     def latest_state(self) -> P.State | None:

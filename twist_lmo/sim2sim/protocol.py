@@ -243,7 +243,6 @@ class Command:
     payload_kg: np.ndarray
     wrench: np.ndarray
     scenario: str = ""
-    arrival: float = 0.0  # receiver's clock (wall or sim) when read
 
 
 def parse_command(raw: bytes | str, limits: Limits, now: float | None = None) -> Command:

@@ -208,7 +208,6 @@ class Robot:
             if cmd.state_seq >= self.state_seq:
                 self.dropped_answer = True
             return None
-        cmd.arrival = self._clock()
         stamp = cmd.t if self.realtime else cmd.sim_t
         self.pending.append((stamp + self.latency, cmd))
         self.counts["commands_accepted"] += 1
