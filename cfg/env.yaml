@@ -33,8 +33,8 @@ env:
     assist_until: 0.4               # share of the training budget by which the assist is gone regardless (level >= 1)
     disturb_until: 0.85             # ... and by which the disturbance is full regardless (level 2), rising from 1 at assist_until
     calm_share: 0.25                # share of the envs the disturbance never reaches (no pushes, arm motion, payloads):
-                                    #   both its runs (t52, t53) walk at the told speed and beat wbvla's published stops,
-                                    #   one of the three runs without it (t47) did (docs/teacher.md, session 31)
+                                    #   all three of its runs (t52, t53, t55) beat wbvla's published stops, one of the
+                                    #   three runs without it (t47) did; lmo_basic alike (docs/teacher.md, sessions 31-32)
   assist:                           # upright assist at assist 1: roll/pitch spring-damper torque on the torso, from the
     stiffness: 300.0                #   pelvis orientation (N m/rad; the toppling stiffness m g h = 33 x 9.81 x 0.7 = 227)
     damping: 30.0                   # N m s/rad. Measured: with it, the gait prior alone steps for 5 s without a fall
