@@ -156,6 +156,13 @@ def stand_still(s: State) -> np.ndarray:
 
 
 @term
+def touchdowns_at_rest(s: State) -> np.ndarray:
+    """Steps taken while told to stand (what lmo_basic's ``extra_touchdowns`` counts, at most 2 per stop): the lag
+    behind a stopped goal is otherwise worth catching up in as many small steps as the position kernels pay for."""
+    return np.sum(s.touchdown, axis=1) * ~s.moving
+
+
+@term
 def feet_flat_l2(s: State) -> np.ndarray:
     """Soles in contact parallel to the ground (WholeBodyVLA's "feet flat"): a squatting policy otherwise ran one
     ankle into its dorsiflexion limit and stood on that foot's toes, 6-10 degrees tilted, and stepped (t15 at
