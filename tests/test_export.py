@@ -13,6 +13,7 @@ import pytest
 from twist_lmo import deploy, export, odometry, train
 from twist_lmo import eval as evaluation
 from twist_lmo.config import PROJECT_ROOT, ConfigError
+from twist_lmo.curriculum import fixed_curriculum
 from twist_lmo.deploy import DeployError, ExportedPolicyAdapter, LmoController, load_policy
 from twist_lmo.deploy_bench import bench_policy, format_result
 from twist_lmo.env import LmoEnv
@@ -316,8 +317,11 @@ def test_controller_runs_the_odometry_stance_rule_the_export_names(copy_of):
 
 # ---- controller and eval -------------------------------------------------------------------------------------
 def _quiet_env(cfg, n):
+    """No noise, and training's full upright assist: what the test stages (robot 1 walking at cruise when told to
+    stop) must not hang on whether a tiny policy falls just before (one did, when a reward term was added)."""
     c = evaluation.evaluation_config(cfg, n, 20.0)
     c["env"]["observation_noise"] = False
+    c["env"]["curriculum"] = fixed_curriculum(0.0)
     return LmoEnv(c, seed=3, threads=1)
 
 
