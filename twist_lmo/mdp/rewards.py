@@ -157,8 +157,9 @@ def stand_still(s: State) -> np.ndarray:
 
 @term
 def touchdowns_at_rest(s: State) -> np.ndarray:
-    """Steps taken while told to stand (what lmo_basic's ``extra_touchdowns`` counts, at most 2 per stop): the lag
-    behind a stopped goal is otherwise worth catching up in as many small steps as the position kernels pay for."""
+    """Steps taken while told to stand, what lmo_basic's ``extra_touchdowns`` counts (at most 2 per stop allowed):
+    ``stand_still`` charges a foot's lift and motion but not the step itself, and a third step after a stop was
+    most of t55's misses (docs/teacher.md, session 33)."""
     return np.sum(s.touchdown, axis=1) * ~s.moving
 
 
