@@ -126,8 +126,9 @@ env:
     feet_flat_l2: {weight: -10.0}   # stance soles parallel to the ground (t15 squatted on one foot's toes)
     com_over_feet_l2: {weight: -20.0}   # CoM over the feet while standing (t16 tipped backward rising from a squat)
     stand_still: {weight: -2.0}
-    # each step taken at rest (session 33): t55's lmo_basic misses were mostly a third touchdown after a stop; t56
-    #   with it 127 of 140 runs (20 seeds), 2 misses on touchdowns alone, the rest falls (docs/teacher.md)
+    # each step taken at rest (session 33): t55's lmo_basic misses were mostly a third touchdown after a stop; with it
+    #   t56 127 and t57 136 of 140 runs (20 seeds), 2 and 1 failing on touchdowns alone; both fall more under the
+    #   sway protocol's push and arms (7-10 of 10 runs, the runs before 0-6; docs/teacher.md)
     touchdowns_at_rest: {weight: -25.0}
     feet_lateral_distance: {weight: -10.0, min_distance: 0.16}
     termination: {weight: -100.0}
