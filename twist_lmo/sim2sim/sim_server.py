@@ -168,6 +168,10 @@ class Robot:
     def _clock(self) -> float:
         return time.time() if self.realtime else self.world.sim_t
 
+    def _stamp(self, cmd: P.Command) -> float:
+        """When the planner sent ``cmd``, on the time base of ``_clock``."""
+        return cmd.t if self.realtime else cmd.sim_t
+
     def _reject(self, e: P.Invalid, what: str) -> None:
         n = self.counts["rejected"][e.reason] = self.counts["rejected"][e.reason] + 1
         if n <= LOG_FIRST or n % 100 == 0:
@@ -208,8 +212,7 @@ class Robot:
             if cmd.state_seq >= self.state_seq:
                 self.dropped_answer = True
             return None
-        stamp = cmd.t if self.realtime else cmd.sim_t
-        self.pending.append((stamp + self.latency, cmd))
+        self.pending.append((self._stamp(cmd) + self.latency, cmd))
         self.counts["commands_accepted"] += 1
         return cmd
 
@@ -299,7 +302,7 @@ class Robot:
         cmd = self.current
         if cmd is None:
             return None, self.no_cmd_reason
-        age = clock - (cmd.t if self.realtime else cmd.sim_t)
+        age = clock - self._stamp(cmd)
         if age > self.max_age + 1e-9:
             return cmd, ("disconnected" if not self.link.up else "stale")
         return cmd, None
@@ -323,12 +326,11 @@ class Robot:
             u, primitive, wrench = cmd.u, cmd.primitive, cmd.wrench
             self.upper_q = self.default_upper if cmd.upper_body_q is None else cmd.upper_body_q
             self.payload = cmd.payload_kg
-            age_ms = (self._clock() - (cmd.t if self.realtime else cmd.sim_t)) * 1e3
         else:
             u, primitive, wrench = self.stand, "stabilize", np.zeros(6)
             if not self.idle:  # not before the first reset (real time)
                 self.counts["fallback_ticks"][fallback] += 1
-            age_ms = math.nan if cmd is None else (self._clock() - (cmd.t if self.realtime else cmd.sim_t)) * 1e3
+        age_ms = math.nan if cmd is None else (self._clock() - self._stamp(cmd)) * 1e3
         w = self.world
         w.set_payload(self.payload)
         priv = self.privileged() if self.privileged is not None else None
