@@ -210,16 +210,31 @@ def test_torso_pushes_are_held_for_their_duration_and_scaled_by_the_disturbance(
     w = xfrc[:, torso].copy()
     f = np.hypot(w[:, 0], w[:, 1])
     assert np.all((f >= 75 - 1e-9) & (f <= 150 + 1e-9)) and np.all(np.abs(w[:, 5]) <= 30) and np.all(w[:, 2:5] == 0)
+    assert np.all(env.state.push_age == 0.0)
     env.push_timer[:] = 10.0  # no new push: this one is held for 0.06 s (3 control steps), then released
     for _ in range(2):
         env.step(np.zeros((64, 12)))
         assert np.array_equal(xfrc[:, torso], w)
     env.step(np.zeros((64, 12)))
-    assert not xfrc[:, torso].any()
-    env.set_curriculum_level(1.0)  # no disturbance yet: the same pushes are zero
+    assert not xfrc[:, torso].any() and np.allclose(env.state.push_age, 3 * env.dt)
+    env.set_curriculum_level(1.0)  # no disturbance yet: the same pushes are zero, and no push for the rewards
     env.push_timer[:] = 0.0
     env.step(np.zeros((64, 12)))
-    assert not xfrc[:, torso, :3].any()
+    assert not xfrc[:, torso, :3].any() and np.allclose(env.state.push_age, 4 * env.dt)
+
+
+def test_upper_body_speed_is_how_far_its_targets_moved_in_a_control_step():
+    """What ``touchdowns_at_rest`` reads to leave steps free while the arms are told to move."""
+    env = LmoEnv(load_config("env", ["env.threads=1", "env.push.enabled=false"]), num_envs=2)
+    env.upper_body.set_external(np.arange(2), np.zeros((2, 11)))
+    env.step(np.zeros((2, 12)))
+    reach = np.zeros((2, 11))
+    reach[0, 3] = -0.3  # left shoulder pitch, well inside its range
+    env.upper_body.set_external(np.arange(2), reach)
+    env.step(np.zeros((2, 12)))
+    assert np.allclose(env.state.upper_body_speed, [0.3 / env.dt, 0.0])
+    env.step(np.zeros((2, 12)))
+    assert np.all(env.state.upper_body_speed == 0.0)
 
 
 def test_time_out_is_reported_as_truncation():

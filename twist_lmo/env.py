@@ -220,6 +220,7 @@ class LmoEnv:
         self.push_timer = np.zeros(n)
         self.push_wrench = np.zeros((n, 6))  # torso wrench of the current push, world frame
         self.push_left = np.zeros(n)  # s it is still held
+        self.push_age = np.full(n, np.inf)  # s since the last push began
         self._pushed = False
         self.physics_s = 0.0  # wall time inside MuJoCo's batch step, summed (bench train: the physics of the states trained on)
         self.episode_sums = {name: np.zeros(n) for name, *_ in self.reward_terms}
@@ -320,6 +321,7 @@ class LmoEnv:
         self.prev_joint_vel[ids] = 0.0
         self.push_timer[ids] = rng.uniform(*self._push["interval_s"], n)
         self.push_left[ids] = 0.0
+        self.push_age[ids] = np.inf
         ctrl = self._ctrl[ids]
         ctrl[:, r.actuator_ids] = r.default_joint_pos
         self._ctrl[ids] = ctrl
@@ -430,6 +432,7 @@ class LmoEnv:
         p = self._push
         if not p["enabled"]:
             return
+        self.push_age += self.dt
         self.push_timer -= self.dt
         due = np.flatnonzero(self.push_timer <= 0)
         if len(due) == 0:
@@ -449,6 +452,7 @@ class LmoEnv:
             self.push_wrench[due] = wrench
             self.push_left[due] = p["duration_s"]
         self.push_timer[due] = rng.uniform(*p["interval_s"], k)
+        self.push_age[due[level > 0]] = 0.0
 
     def _episode_log(self, done_ids: np.ndarray, terminated: np.ndarray) -> dict:
         if len(done_ids) == 0:
@@ -553,6 +557,8 @@ class LmoEnv:
             odometry_stance_vel=rotate_planar(self.odometry_stance_vel, -yaw),
             odometry_xy=self.odometry_xy.copy(),
             moving=moving,
+            push_age=self.push_age.copy(),
+            upper_body_speed=self.upper_body.target_speed.copy(),
             gait_phase=self.gait_phase.copy(),
             action=self.actions,
             prev_action=self.prev_actions,

@@ -102,6 +102,7 @@ class UpperBodyStream:
         self.clip_noise = np.zeros((n, 11))
         self.external = np.zeros((n, 11))
         self.targets = np.tile(self.default, (n, 1))
+        self.target_speed = np.zeros(n)  # rad/s: norm of the targets' change over the last control period
 
     def set_level(self, level: float) -> None:
         """Curriculum: pose and clip amplitude at ``level`` in [0, 1] between its configured start and end values."""
@@ -130,6 +131,7 @@ class UpperBodyStream:
         self.clip_speed[ids] = rng.uniform(*self.speed, n)
         self.clip_noise[ids] = rng.normal(0.0, self.noise, (n, 11))
         self._update(ids)
+        self.target_speed[ids] = 0.0
 
     def _random_pose(self, ids: np.ndarray) -> np.ndarray:
         return self.rng.uniform(-1.0, 1.0, (len(ids), 11)) * self.max_dev * (self.amplitude * self.weight[ids, None])
@@ -144,7 +146,9 @@ class UpperBodyStream:
             self.pose_t[due] = 0.0
             self.pose_T[due] = self.rng.uniform(*self.cadence, len(due))
         self.clip_t += dt * self.clip_speed
+        before = self.targets.copy()
         self._update(slice(None))
+        self.target_speed = np.linalg.norm(self.targets - before, axis=1) / dt
         return self.targets
 
     def _update(self, ids) -> None:

@@ -156,11 +156,14 @@ def stand_still(s: State) -> np.ndarray:
 
 
 @term
-def touchdowns_at_rest(s: State) -> np.ndarray:
+def touchdowns_at_rest(s: State, push_recovery_s: float = 0.0, max_arm_speed: float = np.inf) -> np.ndarray:
     """Steps taken while told to stand, what lmo_basic's ``extra_touchdowns`` counts (at most 2 per stop allowed):
     ``stand_still`` charges a foot's lift and motion but not the step itself, and a third step after a stop was
-    most of t55's misses (docs/teacher.md, session 33)."""
-    return np.sum(s.touchdown, axis=1) * ~s.moving
+    most of t55's misses (docs/teacher.md, session 33). Steps within ``push_recovery_s`` of a push, or while the
+    upper body is told to move faster than ``max_arm_speed`` (rad/s), stay free: they are how a robot recovers.
+    (The arms' targets, not their measured motion, which a step itself would shake.)"""
+    quiet = ~s.moving & (s.push_age >= push_recovery_s) & (s.upper_body_speed <= max_arm_speed)
+    return np.sum(s.touchdown, axis=1) * quiet
 
 
 @term
