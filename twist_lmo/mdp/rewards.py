@@ -160,8 +160,9 @@ def touchdowns_at_rest(s: State, push_recovery_s: float = 0.0, max_arm_speed: fl
     """Steps taken while told to stand, what lmo_basic's ``extra_touchdowns`` counts (at most 2 per stop allowed):
     ``stand_still`` charges a foot's lift and motion but not the step itself, and a third step after a stop was
     most of t55's misses (docs/teacher.md, session 33). Steps within ``push_recovery_s`` of a push, or while the
-    upper body is told to move faster than ``max_arm_speed`` (rad/s), stay free: they are how a robot recovers.
-    (The arms' targets, not their measured motion, which a step itself would shake.)"""
+    upper body is told to move faster than ``max_arm_speed`` (rad/s), stay free, so that recovery steps cost nothing
+    (the arms' targets, not their measured motion, which a step itself could shake). Both are off in the default:
+    neither was shown to keep a robot up (t58, t59; docs/teacher.md, session 34)."""
     quiet = ~s.moving & (s.push_age >= push_recovery_s) & (s.upper_body_speed <= max_arm_speed)
     return np.sum(s.touchdown, axis=1) * quiet
 
