@@ -295,17 +295,18 @@ class Robot:
         p.set(self.keys.state_latest, self.last_state)
 
     # --- one tick -------------------------------------------------------------------------------------------------
-    def select(self) -> tuple[P.Command | None, str | None]:
+    def select(self) -> tuple[P.Command | None, str | None, float]:
+        """The command in force, why it is not followed (None: it is), and its age in s (nan: none yet)."""
         clock = self._clock()
         while self.pending and self.pending[0][0] <= clock + 1e-9:
             self.current = self.pending.popleft()[1]
         cmd = self.current
         if cmd is None:
-            return None, self.no_cmd_reason
+            return None, self.no_cmd_reason, math.nan
         age = clock - self._stamp(cmd)
         if age > self.max_age + 1e-9:
-            return cmd, ("disconnected" if not self.link.up else "stale")
-        return cmd, None
+            return cmd, ("disconnected" if not self.link.up else "stale"), age
+        return cmd, None, age
 
     def sensors(self):
         gyro, grav, q, dq, yaw, foot_rel = self.obs_hist[0]
@@ -321,7 +322,7 @@ class Robot:
 
     def step(self) -> None:
         t0 = time.perf_counter()
-        cmd, fallback = self.select()
+        cmd, fallback, age = self.select()
         if fallback is None:
             u, primitive, wrench = cmd.u, cmd.primitive, cmd.wrench
             self.upper_q = self.default_upper if cmd.upper_body_q is None else cmd.upper_body_q
@@ -330,7 +331,7 @@ class Robot:
             u, primitive, wrench = self.stand, "stabilize", np.zeros(6)
             if not self.idle:  # not before the first reset (real time)
                 self.counts["fallback_ticks"][fallback] += 1
-        age_ms = math.nan if cmd is None else (self._clock() - self._stamp(cmd)) * 1e3
+        age_ms = age * 1e3
         w = self.world
         w.set_payload(self.payload)
         priv = self.privileged() if self.privileged is not None else None
