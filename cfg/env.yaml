@@ -129,8 +129,8 @@ env:
     # each step taken at rest (session 33): t55's lmo_basic misses were mostly a third touchdown after a stop; with it
     #   t56 127 and t57 136 of 140 runs (20 seeds), 2 and 1 failing on touchdowns alone; both fall more under the
     #   sway protocol's push and arms (7-10 of 10 runs, the runs before 0-6; docs/teacher.md). Its gates, steps left
-    #   free after a push (push_recovery_s) or under moving arms (max_arm_speed), are off: t58 with both fell in none
-    #   of 10 protocol-arms runs, t59 with the arm gate alone in all 10, both short runs (session 34)
+    #   free after a push (push_recovery_s) or under moving arms (max_arm_speed), are off: with both, t58 fell in none
+    #   of 10 protocol-arms runs and t60 in 8; t59 with the arm gate alone in all 10 (sessions 34-35)
     touchdowns_at_rest: {weight: -25.0}
     feet_lateral_distance: {weight: -10.0, min_distance: 0.16}
     termination: {weight: -100.0}

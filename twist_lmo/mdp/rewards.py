@@ -162,7 +162,7 @@ def touchdowns_at_rest(s: State, push_recovery_s: float = 0.0, max_arm_speed: fl
     most of t55's misses (docs/teacher.md, session 33). Steps within ``push_recovery_s`` of a push, or while the
     upper body is told to move faster than ``max_arm_speed`` (rad/s), stay free, so that recovery steps cost nothing
     (the arms' targets, not their measured motion, which a step itself could shake). Both are off in the default:
-    neither was shown to keep a robot up (t58, t59; docs/teacher.md, session 34)."""
+    neither was shown to keep a robot up (t58-t60; docs/teacher.md, sessions 34-35)."""
     quiet = ~s.moving & (s.push_age >= push_recovery_s) & (s.upper_body_speed <= max_arm_speed)
     return np.sum(s.touchdown, axis=1) * quiet
 
