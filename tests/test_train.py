@@ -103,6 +103,10 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tiny_suite, capsys):
     held = probe.run_probe(actor, actor.cfg, hold_s=2.0, threads=1)
     assert set(held) == {"stand", "forward", "backward", "left", "right", "turn_left", "turn_right", "squat"}
     assert all(np.isfinite(list(v.values())).all() for v in held.values())
+    assert all(v["roll_range_deg"] >= 0 and v["torso_ang_speed_rms"] >= 0 for v in held.values())
+    tilt = np.radians(10.0)  # the left side 10 degrees up, then level
+    rolled = SimpleNamespace(projected_gravity=np.array([[0.0, -np.sin(tilt), -np.cos(tilt)], [0.0, 0.0, -1.0]]))
+    assert np.allclose(probe.pelvis_roll_deg(rolled), [10.0, 0.0])
     assert probe.main(["tiny_a", "--hold", "1.0"]) == 2  # shorter than the reference ramp: refused
     # an ablation: the policy blind to a term writes its own report; an unknown term is named
     assert evaluation.main(["tiny_a", "--suite", str(tiny_suite), "--seeds", "1", "--threads", "1", "--blind", "heading_error"]) in (0, 1)

@@ -10,7 +10,8 @@ ankle at its limit, steps), and the distance travelled with the leg odometry's f
 horizontal motion of whichever sole moved least at each step, the drift no choice of stance foot can avoid (a
 drift well above it is the odometry choosing the wrong foot; near it, the gait's feet slide), and the RMS errors of
 the odometry's velocity (``odometry_lin_vel``) and of its mean over the last stance (``odometry_stance_vel``)
-against the true horizontal velocity after the ramp.
+against the true horizontal velocity after the ramp; and how much the walk rocks the body: the pelvis roll's range
+(peak to peak) and the torso's angular speed RMS after the ramp.
 A quicker and more telling read of a training run than its return: does it step, walk, turn and squat when told?
 """
 
@@ -46,12 +47,19 @@ def ankle_margin(s) -> np.ndarray:
     return np.minimum(q - lo, hi - q).min(axis=1)
 
 
+def pelvis_roll_deg(s) -> np.ndarray:
+    """(N,) pelvis roll from the body-frame gravity direction, degrees (positive: the left side up)."""
+    g = s.projected_gravity
+    return np.degrees(np.arctan2(-g[:, 1], -g[:, 2]))
+
+
 def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None) -> dict[str, dict[str, float]]:
     """Per command: the reference it asks for and the measured mean vx, vy (body frame), yaw rate, final height,
     highest foot lift (m above the sole's standing height), largest tilt of a sole in contact (degrees) and
     smallest ankle-pitch margin to the soft joint limit (rad, negative beyond it) after the ramp, whether it
     fell, the distance travelled (m), how far the leg odometry ends from the true position (m), the stance slip
-    (m, module docstring) and the RMS errors of the odometry's velocity and of its stance mean after the ramp (m/s)."""
+    (m, module docstring), the RMS errors of the odometry's velocity and of its stance mean after the ramp (m/s), and
+    after the ramp the pelvis roll's range (degrees, peak to peak) and the torso's angular speed RMS (rad/s)."""
     env = LmoEnv(evaluation_config(cfg, 8, hold_s + 1.0), seed=2000, threads=threads)
     env.schema.check_compatible(policy.schema, policy.obs_groups, what="policy")
     spec = env.command_spec
@@ -61,10 +69,11 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
     env.commands.set_external(ids, u)
     policy.reset(np.ones(len(u), bool))
     steps, settle = int(round(hold_s / env.dt)), int(round(RAMP_S / env.dt))
-    vel, odometry_vel_error, stance_vel_error, fell = [], [], [], np.zeros(len(u), bool)
+    vel, odometry_vel_error, stance_vel_error, torso_speed_sq, fell = [], [], [], [], np.zeros(len(u), bool)
     sole0, start = env.state.foot_pos[:, :, 2].copy(), env.state.base_pos[:, :2].copy()
     lift, tilt, margin = np.zeros(len(u)), np.zeros(len(u)), ankle_margin(env.state)
     slip = np.zeros((len(u), 2))
+    roll_lo = roll_hi = pelvis_roll_deg(env.state)
     for k in range(steps):
         obs, _, dones, extras = env.step(policy.act(obs))
         fell |= dones & ~extras["time_outs"]
@@ -82,11 +91,15 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
             up = np.clip(s.foot_up[:, :, 2], -1.0, 1.0)
             tilt = np.where(fell, tilt, np.maximum(tilt, np.where(s.foot_contact, np.degrees(np.arccos(up)), 0.0).max(axis=1)))
             margin = np.where(fell, margin, np.minimum(margin, ankle_margin(s)))
+            roll = pelvis_roll_deg(s)
+            roll_lo, roll_hi = np.where(fell, roll_lo, np.minimum(roll_lo, roll)), np.where(fell, roll_hi, np.maximum(roll_hi, roll))
+            torso_speed_sq.append(np.sum(s.torso_ang_vel**2, axis=1))
     mean = np.mean(vel, axis=0)
     odometry_vel_rms, stance_vel_rms = np.sqrt(np.mean(odometry_vel_error, axis=0)), np.sqrt(np.mean(stance_vel_error, axis=0))
     travel = np.linalg.norm(env.state.base_pos[:, :2] - start, axis=1)
     drift = np.linalg.norm(env.odometry_xy - env.state.base_pos[:, :2], axis=1)
     target = u[:, :3] * spec.cruise
+    roll_range, torso_speed_rms = roll_hi - roll_lo, np.sqrt(np.mean(torso_speed_sq, axis=0))
     return {
         name: {
             "target_vx": target[i, 0], "vx": mean[i, 0],
@@ -96,18 +109,19 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
             "foot_lift": float(lift[i]), "sole_tilt_deg": float(tilt[i]), "ankle_margin": float(margin[i]), "fell": float(fell[i]),
             "travel": float(travel[i]), "odometry_drift": float(drift[i]), "stance_slip": float(np.linalg.norm(slip[i])),
             "odometry_vel_rms": float(odometry_vel_rms[i]), "stance_vel_rms": float(stance_vel_rms[i]),
+            "roll_range_deg": float(roll_range[i]), "torso_ang_speed_rms": float(torso_speed_rms[i]),
         }
         for i, name in enumerate(PROBES)
     }
 
 
 def format_probe(result: dict[str, dict[str, float]]) -> str:
-    lines = ["| command | vx (target) | vy (target) | yaw rate (target) | height (target) | heading error | foot lift | stance sole tilt (°) | ankle margin | travel (m) | odometry drift (m) | stance slip (m) | odometry velocity RMS error (m/s) | its stance mean's (m/s) | fell |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| command | vx (target) | vy (target) | yaw rate (target) | height (target) | heading error | foot lift | stance sole tilt (°) | ankle margin | travel (m) | odometry drift (m) | stance slip (m) | odometry velocity RMS error (m/s) | its stance mean's (m/s) | pelvis roll range (°) | torso angular speed RMS (rad/s) | fell |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in result.items():
         lines.append(
             f"| {name} | {r['vx']:+.3f} ({r['target_vx']:+.2f}) | {r['vy']:+.3f} ({r['target_vy']:+.2f}) | "
-            f"{r['wz']:+.3f} ({r['target_wz']:+.2f}) | {r['h']:.3f} ({r['target_h']:.2f}) | {r['heading_error']:+.3f} | {r['foot_lift']:.3f} | {r['sole_tilt_deg']:.1f} | {r['ankle_margin']:+.3f} | {r['travel']:.2f} | {r['odometry_drift']:.3f} | {r['stance_slip']:.3f} | {r['odometry_vel_rms']:.3f} | {r['stance_vel_rms']:.3f} | {'yes' if r['fell'] else 'no'} |"
+            f"{r['wz']:+.3f} ({r['target_wz']:+.2f}) | {r['h']:.3f} ({r['target_h']:.2f}) | {r['heading_error']:+.3f} | {r['foot_lift']:.3f} | {r['sole_tilt_deg']:.1f} | {r['ankle_margin']:+.3f} | {r['travel']:.2f} | {r['odometry_drift']:.3f} | {r['stance_slip']:.3f} | {r['odometry_vel_rms']:.3f} | {r['stance_vel_rms']:.3f} | {r['roll_range_deg']:.1f} | {r['torso_ang_speed_rms']:.2f} | {'yes' if r['fell'] else 'no'} |"
         )
     return "\n".join(lines)
 
