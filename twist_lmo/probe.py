@@ -73,7 +73,7 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
     sole0, start = env.state.foot_pos[:, :, 2].copy(), env.state.base_pos[:, :2].copy()
     lift, tilt, margin = np.zeros(len(u)), np.zeros(len(u)), ankle_margin(env.state)
     slip = np.zeros((len(u), 2))
-    roll_lo = roll_hi = pelvis_roll_deg(env.state)
+    roll_lo, roll_hi = np.full(len(u), np.inf), np.full(len(u), -np.inf)
     for k in range(steps):
         obs, _, dones, extras = env.step(policy.act(obs))
         fell |= dones & ~extras["time_outs"]
@@ -99,7 +99,8 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
     travel = np.linalg.norm(env.state.base_pos[:, :2] - start, axis=1)
     drift = np.linalg.norm(env.odometry_xy - env.state.base_pos[:, :2], axis=1)
     target = u[:, :3] * spec.cruise
-    roll_range, torso_speed_rms = roll_hi - roll_lo, np.sqrt(np.mean(torso_speed_sq, axis=0))
+    roll_range = np.where(roll_hi >= roll_lo, roll_hi - roll_lo, 0.0)  # 0 where it fell before the ramp ended, like tilt
+    torso_speed_rms = np.sqrt(np.mean(torso_speed_sq, axis=0))
     return {
         name: {
             "target_vx": target[i, 0], "vx": mean[i, 0],
