@@ -73,6 +73,10 @@ def test_penalties_grow_with_the_fault(base_state):
     s, _ = base_state
     tilted = crafted(s, projected_gravity=np.array([[0.3, 0.0, -0.95]] * 4))
     assert np.all(R.flat_orientation_l2(tilted) > R.flat_orientation_l2(crafted(s, projected_gravity=np.array([[0, 0, -1.0]] * 4))))
+    pitched, rolled = (crafted(s, projected_gravity=np.array([g] * 4)) for g in ([0.3, 0.0, -0.95], [0.0, 0.3, -0.95]))
+    assert np.allclose(R.base_roll_l2(pitched), 0.0) and np.allclose(R.base_roll_l2(rolled), 0.09)  # leaning forward is free
+    pitching, rolling = (crafted(s, base_ang_vel=np.array([w] * 4)) for w in ([0.0, 1.0, 0.0], [1.0, 0.0, 0.0]))
+    assert np.allclose(R.roll_rate_l2(pitching), 0.0) and np.allclose(R.roll_rate_l2(rolling), 1.0)
     jerky = crafted(s, action=np.ones((4, 12)), prev_action=-np.ones((4, 12)))
     assert np.all(R.action_rate_l2(jerky) == pytest.approx(48.0))
     crossed = s.foot_pos.copy()

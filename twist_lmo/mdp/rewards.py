@@ -83,6 +83,19 @@ def flat_orientation_l2(s: State) -> np.ndarray:
     return np.sum(s.projected_gravity[:, :2] ** 2, axis=1)
 
 
+@term
+def base_roll_l2(s: State) -> np.ndarray:
+    """The sideways tilt alone: the rock of a single-support gait, without taxing the forward lean a walk wants
+    (session 36's t62 flattened the rock with ``flat_orientation_l2`` and walked forward a quarter slow)."""
+    return s.projected_gravity[:, 1] ** 2
+
+
+@term
+def roll_rate_l2(s: State) -> np.ndarray:
+    """The roll rate alone, the sideways counterpart of ``base_roll_l2``."""
+    return s.base_ang_vel[:, 0] ** 2
+
+
 # --- smoothness and effort ----------------------------------------------------------------------------------
 @term
 def action_rate_l2(s: State) -> np.ndarray:
