@@ -110,10 +110,13 @@ env:
     # session 8, t18: lmo_basic 21/21 (t16 17/21): the CoM over the feet while standing, and a fine height kernel
     track_height_fine: {term: track_height_exp, weight: 1.0, sigma: 0.03}
     lin_vel_z_l2: {weight: -1.0}
-    # The walk rocks the pelvis 23-31 deg peak to peak (the probe's roll range). t61 with orientation -20 rocked 21 deg
-    #   (131/140 lmo_basic), t62 with that and rate -0.5 16 deg but walked 0.227 m/s for 0.3 (docs/teacher.md, session 36)
     ang_vel_xy_l2: {weight: -0.05}
     flat_orientation_l2: {weight: -5.0}
+    # The walk rocked the pelvis 23-31 deg peak to peak (the probe's roll range; t57). Taxing tilt and rate on both axes
+    #   flattened it but slowed the forward walk (t62, session 36: 16 deg, 0.227 m/s for 0.3); the roll alone, since
+    #   session 37 (t63): 13.5 deg at 0.292 m/s, lmo_basic 132/140 and 21/21 in seeds 0-2 (docs/teacher.md)
+    base_roll_l2: {weight: -20.0}
+    roll_rate_l2: {weight: -0.7}
     action_rate_l2: {weight: -0.01}
     action_acc_l2: {weight: -0.005}
     joint_acc_l2: {weight: -2.5e-7}
