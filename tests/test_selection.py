@@ -41,20 +41,20 @@ def test_a_later_seed_range_runs_the_same_runs_as_a_longer_evaluation(tiny_suite
     assert train.main(["tiny_seeds", "cpu", *TINY_TEACHER, "train.max_iterations=1", "--fresh"]) == 0
     actor = load_actor("tiny_seeds")
     suite = load_suite(tiny_suite, command_spec(actor.cfg))
-    both = evaluation.run_suites(actor, actor.cfg, [suite], seeds=2, threads=1)
-    second = evaluation.run_suites(actor, actor.cfg, [suite], seeds=1, threads=1, first_seed=1)
-    for name in ("stand", "step"):  # equal but for the last digits (a batch of another size)
-        (alone,), (_, beside) = (r["suites"]["tiny"]["scenarios"][name]["per_seed"] for r in (second, both))
-        assert alone == pytest.approx(beside, rel=1e-5, abs=1e-7)
-    assert second["first_seed"] == 1 and "1 seeds; " in evaluation.format_report(second) and "seeds 1–1" in evaluation.format_report(second)
+    first = evaluation.run_suites(actor, actor.cfg, [suite], seeds=2, threads=1)  # seeds 0, 1
+    later = evaluation.run_suites(actor, actor.cfg, [suite], seeds=2, threads=1, first_seed=1)  # seeds 1, 2
+    for name in ("stand", "step"):  # batches of one size: a batch of another size changes the policy's last digits,
+        (_, in_first), (in_later, _) = (r["suites"]["tiny"]["scenarios"][name]["per_seed"] for r in (first, later))
+        assert in_later == in_first  # which this one-iteration policy's stand grew into millimetres (session 37)
+    assert later["first_seed"] == 1 and "2 seeds; " in evaluation.format_report(later) and "seeds 1–2" in evaluation.format_report(later)
     # the command line's --first-seed: the same runs, in a folder of their own beside the seeds-0 report
-    argv = ["tiny_seeds", "--suite", str(tiny_suite), "--seeds", "1", "--threads", "1"]
+    argv = ["tiny_seeds", "--suite", str(tiny_suite), "--seeds", "2", "--threads", "1"]
     assert evaluation.main([*argv, "--first-seed", "1"]) in (0, 1)
-    folder = actor.run_dir / "eval" / str(actor.iteration) / "tiny" / "seeds1-1"
+    folder = actor.run_dir / "eval" / str(actor.iteration) / "tiny" / "seeds1-2"
     rerun = json.loads((folder / "report.json").read_text())
     for name in ("stand", "step"):
-        (cli,), (direct,) = (r["suites"]["tiny"]["scenarios"][name]["per_seed"] for r in (rerun, second))
-        assert cli == pytest.approx(direct, rel=1e-9)
+        cli, direct = (r["suites"]["tiny"]["scenarios"][name]["per_seed"] for r in (rerun, later))
+        assert cli == direct
     assert rerun["first_seed"] == 1 and evaluation.main([*argv, "--first-seed", "-1"]) == 2
 
 
