@@ -92,7 +92,7 @@ def base_roll_l2(s: State) -> np.ndarray:
 
 @term
 def roll_rate_l2(s: State) -> np.ndarray:
-    """The roll rate alone, the sideways counterpart of ``base_roll_l2``."""
+    """The roll rate alone: how fast the tilt that ``base_roll_l2`` charges changes."""
     return s.base_ang_vel[:, 0] ** 2
 
 
