@@ -148,9 +148,11 @@ env:
     enabled: true
     clip_p: 0.4                     # share of envs replaying manipulation clips (others: random poses)
     cadence_s: [1.0, 3.0]
-    clip_speed: [0.7, 1.5]          # time warp
+    clip_speed: [0.7, 2.0]          # time warp; 2.0 and the amplitude's 1.5 are wbvla's sway protocol, since session 39:
+                                    #   t65 and t66 fall in 1 and 0 of 10 sway_diagnostic arms_protocol runs, t64 with
+                                    #   [0.7, 1.5] and [0, 1.0] in 10 (docs/teacher.md)
     clip_noise: 0.05                # rad
-    amplitude: [0.0, 1.0]           # pose and clip amplitude at disturbance level 0 .. 1 (curriculum)
+    amplitude: [0.0, 1.5]           # pose and clip amplitude at disturbance level 0 .. 1 (curriculum)
     max_deviation:                  # rad, at amplitude 1
       waist_yaw_joint: 0.3
       waist_roll_joint: 0.15
