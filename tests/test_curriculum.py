@@ -96,7 +96,7 @@ def test_env_scales_disturbance_with_the_level():
     env = LmoEnv(cfg, num_envs=4, seed=0)
     assert env.assist == 1.0 and env.disturbance == 0.0 and env.upper_body.amplitude == 0.0
     env.set_curriculum_level(MAX_LEVEL)
-    assert env.assist == 0.0 and env.upper_body.amplitude == 1.0
+    assert env.assist == 0.0 and env.upper_body.amplitude == cfg["env"]["upper_body"]["amplitude"][1]  # the range's end
     env.reset()
     assert np.all(env.upper_body.pose_to != 0.0)  # random poses drawn at full amplitude
 
