@@ -223,6 +223,19 @@ def test_torso_pushes_are_held_for_their_duration_and_scaled_by_the_disturbance(
     assert not xfrc[:, torso, :3].any() and np.allclose(env.state.push_age, 4 * env.dt)
 
 
+def test_a_wrench_at_rest_only_pushes_the_robots_told_to_stand_and_kicks_all():
+    over = ["env.threads=1", "env.push.max_velocity=0.5", "env.push.force_n=150", "env.push.torque_nm=30",
+            "env.push.interval_s=[0.02,0.02]", "env.push.wrench_at_rest_only=true", "env.curriculum.calm_share=0"]
+    env = LmoEnv(load_config("env", over), num_envs=8)
+    env.set_curriculum_level(2.0)
+    stand = env.command_spec.stand_height
+    env.commands.set_external(np.arange(8), np.array([[1.0, 0.0, 0.0, stand]] * 4 + [[0.0, 0.0, 0.0, stand]] * 4))
+    env.step(np.zeros((8, 12)))
+    w = env.batch.bind("xfrc_applied")[:, env.robot.torso_body_id]
+    assert not w[:4].any() and np.all(np.hypot(w[4:, 0], w[4:, 1]) >= 75 - 1e-9)
+    assert np.all(env.state.push_age == 0.0)  # the walking robots were kicked all the same
+
+
 def test_upper_body_speed_is_how_far_its_targets_moved_in_a_control_step():
     """What ``touchdowns_at_rest`` reads to leave steps free while the arms are told to move."""
     env = LmoEnv(load_config("env", ["env.threads=1", "env.push.enabled=false"]), num_envs=2)

@@ -180,7 +180,7 @@ class LmoEnv:
         self._noise_enabled = bool(e["observation_noise"])
         p = e["push"]  # runs saved before torso pushes existed pushed by velocity only
         self._push = {**p, "force_n": float(p.get("force_n", 0.0)), "torque_nm": float(p.get("torque_nm", 0.0)),
-                      "duration_s": float(p.get("duration_s", 0.1))}
+                      "duration_s": float(p.get("duration_s", 0.1)), "wrench_at_rest_only": bool(p.get("wrench_at_rest_only", False))}
         soft = float(e["soft_joint_limit"])
         mid, half = r.joint_range.mean(1), (r.joint_range[:, 1] - r.joint_range[:, 0]) / 2
         self._soft_limits = np.stack([mid - soft * half, mid + soft * half], 1)
@@ -428,7 +428,9 @@ class LmoEnv:
     def _apply_pushes(self) -> None:
         """Every interval_s, scaled by the disturbance level: a velocity kick on the base (up to max_velocity per
         axis) and/or a torso wrench held for duration_s (|F| = U(0.5, 1) force_n in a random horizontal direction,
-        yaw torque U(-1, 1) torque_nm), the shape of the wbvla_table3 protocol's pushes."""
+        yaw torque U(-1, 1) torque_nm), the shape of the wbvla_table3 protocol's pushes. With wrench_at_rest_only
+        the wrench reaches only robots told to stand, where the protocol pushes them: trained under it while walking
+        too, t15, t49 and t54 lost the suite's walking (docs/teacher.md)."""
         p = self._push
         if not p["enabled"]:
             return
@@ -444,11 +446,12 @@ class LmoEnv:
             qvel[:, :2] += rng.uniform(-v, v, (k, 2))
             self._qvel[due] = qvel
         if p["force_n"] > 0 or p["torque_nm"] > 0:
-            f = p["force_n"] * level * rng.uniform(0.5, 1.0, k)
+            held = level * ~is_moving(self.commands.u[due], self.reference[due]) if p["wrench_at_rest_only"] else level
+            f = p["force_n"] * held * rng.uniform(0.5, 1.0, k)
             ang = rng.uniform(-np.pi, np.pi, k)
             wrench = np.zeros((k, 6))
             wrench[:, 0], wrench[:, 1] = f * np.cos(ang), f * np.sin(ang)
-            wrench[:, 5] = p["torque_nm"] * level * rng.uniform(-1.0, 1.0, k)
+            wrench[:, 5] = p["torque_nm"] * held * rng.uniform(-1.0, 1.0, k)
             self.push_wrench[due] = wrench
             self.push_left[due] = p["duration_s"]
         self.push_timer[due] = rng.uniform(*p["interval_s"], k)
