@@ -117,6 +117,8 @@ def test_gait_terms_are_gated_by_moving(base_state):
     assert np.all(R.touchdowns_at_rest(crafted(walking, touchdown=both_down)) == 0)
     after_push = crafted(standing, touchdown=both_down, push_age=np.array([0.0, 0.5, 1.0, np.inf]))
     assert R.touchdowns_at_rest(after_push, push_recovery_s=1.0).tolist() == [0, 0, 2, 2]
+    lifted_after_push = crafted(standing, push_age=np.array([0.0, 0.5, 1.0, np.inf]))
+    assert (R.stand_still(lifted_after_push, push_recovery_s=1.0) > 0).tolist() == [False, False, True, True]
     fast_arms = crafted(standing, touchdown=both_down, upper_body_speed=np.array([0.0, 0.5, 1.5, 3.0]))
     assert R.touchdowns_at_rest(fast_arms, max_arm_speed=1.0).tolist() == [2, 2, 0, 0]
     long_step = crafted(walking, first_contact=np.ones((4, 2), bool), feet_air_time=np.full((4, 2), 0.5))
