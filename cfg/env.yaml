@@ -173,7 +173,9 @@ env:
     force_n: 0.0                    # and/or a torso force |F| = U(0.5, 1) x force_n, random horizontal direction,
     torque_nm: 0.0                  #   with a yaw torque U(-1, 1) x torque_nm, held duration_s (the shape of
     duration_s: 0.1                 #   wbvla_table3's pushes: 150 N, 30 N m, 0.1 s)
-    wrench_at_rest_only: false      # the torso wrench only for robots told to stand (the velocity kick for all)
+    wrench_at_rest_only: false      # the torso wrench only for robots told to stand (the velocity kick for all). Off:
+                                    #   with 150 N / 30 N m, t67 fell in 10 of 10 sway_diagnostic push_force runs, t68
+                                    #   (recovery steps free) in 8, the default t66 in 6 (docs/teacher.md, session 40)
 
   randomization:                    # applied per env at reset; each switchable
     friction: {enabled: true, range: [0.4, 1.25]}

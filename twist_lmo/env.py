@@ -429,8 +429,9 @@ class LmoEnv:
         """Every interval_s, scaled by the disturbance level: a velocity kick on the base (up to max_velocity per
         axis) and/or a torso wrench held for duration_s (|F| = U(0.5, 1) force_n in a random horizontal direction,
         yaw torque U(-1, 1) torque_nm), the shape of the wbvla_table3 protocol's pushes. With wrench_at_rest_only
-        the wrench reaches only robots told to stand, where the protocol pushes them: trained under it while walking
-        too, t15, t49 and t54 lost the suite's walking (docs/teacher.md)."""
+        the wrench reaches only robots told to stand, where the protocol pushes them (trained under it while walking
+        too, t15, t49 and t54 lost the suite's walking). Off by default: t67 and t68 with it fell under the protocol's
+        push more often than the default (docs/teacher.md, session 40)."""
         p = self._push
         if not p["enabled"]:
             return

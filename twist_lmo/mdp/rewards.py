@@ -163,7 +163,8 @@ def feet_slip(s: State) -> np.ndarray:
 @term
 def stand_still(s: State, push_recovery_s: float = 0.0) -> np.ndarray:
     """While told to stand (no flag, reference at rest): feet stay down and still. Within ``push_recovery_s`` of a
-    push the feet are free, as in ``touchdowns_at_rest``: a robot pushed while standing may have to step."""
+    push the feet are free, as in ``touchdowns_at_rest``: a robot pushed while standing may have to step. Off in the
+    default: t68 with both fell under the protocol's push more often than the default (docs/teacher.md, session 40)."""
     lift = np.sum(np.clip(s.foot_pos[:, :, 2], 0, None), axis=1) * 10.0
     motion = np.sum(np.abs(s.foot_vel), axis=(1, 2))
     return (lift + motion) * (~s.moving & (s.push_age >= push_recovery_s))
