@@ -45,10 +45,8 @@ def push_responses(trace: dict[str, np.ndarray], interval_s: float, fell: bool, 
     out = []
     for start in np.arange(interval_s, end, interval_s):
         stop = min(start + interval_s, end)
-        before, later = np.searchsorted(t, start) - 1, np.searchsorted(t, start + after_s)
-        if later >= len(t):
-            break
-        before = max(before, 0)
+        # (a robot that falls within after_s of the push: its speed up to the fall)
+        before, later = max(np.searchsorted(t, start) - 1, 0), min(np.searchsorted(t, start + after_s), len(t) - 1)
         fatal = bool(fell) and stop == end
         speed = float(np.hypot(*(com[later] - com[before])) / (t[later] - t[before]))
         window = (t >= start) & (t < stop)  # (a fatal push's window ends before the falling tick)
