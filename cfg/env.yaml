@@ -176,6 +176,9 @@ env:
     wrench_at_rest_only: false      # the torso wrench only for robots told to stand (the velocity kick for all). Off:
                                     #   with 150 N / 30 N m, t67 fell in 10 of 10 sway_diagnostic push_force runs, t68
                                     #   (recovery steps free) in 8, the default t66 in 6 (docs/teacher.md, session 40)
+    wrench_full_at: 1.0             # disturbance level at which the torso wrench is at full strength, rising in proportion
+                                    #   before (1: with the arms and payloads; t67 and t68 met the full 150 N only in
+                                    #   their last ~9 of 58 minutes)
 
   randomization:                    # applied per env at reset; each switchable
     friction: {enabled: true, range: [0.4, 1.25]}

@@ -5,7 +5,7 @@ import inspect
 import numpy as np
 import pytest
 
-from twist_lmo.config import load_config
+from twist_lmo.config import ConfigError, load_config
 from twist_lmo.env import LmoEnv
 from twist_lmo.schema import ObsSchema, SchemaMismatch
 
@@ -234,6 +234,21 @@ def test_a_wrench_at_rest_only_pushes_the_robots_told_to_stand_and_kicks_all():
     w = env.batch.bind("xfrc_applied")[:, env.robot.torso_body_id]
     assert not w[:4].any() and np.all(np.hypot(w[4:, 0], w[4:, 1]) >= 75 - 1e-9)
     assert np.all(env.state.push_age == 0.0)  # the walking robots were kicked all the same
+
+
+def test_the_torso_wrench_reaches_full_strength_at_wrench_full_at():
+    over = ["env.threads=1", "env.push.max_velocity=0", "env.push.force_n=150", "env.push.torque_nm=0",
+            "env.push.interval_s=[0.02,0.02]", "env.curriculum.calm_share=0"]
+    forces = {}
+    for full_at in (1.0, 0.5):
+        env = LmoEnv(load_config("env", over + [f"env.push.wrench_full_at={full_at}"]), num_envs=16)
+        env.set_curriculum_level(1.5)  # disturbance 0.5
+        env.step(np.zeros((16, 12)))
+        w = env.batch.bind("xfrc_applied")[:, env.robot.torso_body_id]
+        forces[full_at] = np.hypot(w[:, 0], w[:, 1])
+    assert np.all(forces[1.0] <= 75 + 1e-9) and np.all(forces[0.5] >= 75 - 1e-9)
+    with pytest.raises(ConfigError, match="env.push.wrench_full_at"):
+        LmoEnv(load_config("env", over + ["env.push.wrench_full_at=0"]), num_envs=2)
 
 
 def test_upper_body_speed_is_how_far_its_targets_moved_in_a_control_step():
