@@ -179,6 +179,7 @@ env:
     wrench_full_at: 1.0             # disturbance level at which the torso wrench is at full strength, rising in proportion
                                     #   before (1: with the arms and payloads; t67 and t68 met the full 150 N only in
                                     #   their last ~9 of 58 minutes)
+    wrench_moving_share: 1.0        # share of the wrench for robots told to move (wrench_at_rest_only: 0)
 
   randomization:                    # applied per env at reset; each switchable
     friction: {enabled: true, range: [0.4, 1.25]}

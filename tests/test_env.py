@@ -223,7 +223,8 @@ def test_torso_pushes_are_held_for_their_duration_and_scaled_by_the_disturbance(
     assert not xfrc[:, torso, :3].any() and np.allclose(env.state.push_age, 4 * env.dt)
 
 
-def test_a_wrench_at_rest_only_pushes_the_robots_told_to_stand_and_kicks_all():
+def test_robots_told_to_move_get_the_wrench_moving_share_and_all_are_kicked():
+    """wrench_at_rest_only: none of the torso wrench while moving; wrench_moving_share 0.5: half."""
     over = ["env.threads=1", "env.push.max_velocity=0.5", "env.push.force_n=150", "env.push.torque_nm=30",
             "env.push.interval_s=[0.02,0.02]", "env.push.wrench_at_rest_only=true", "env.curriculum.calm_share=0"]
     env = LmoEnv(load_config("env", over), num_envs=8)
@@ -234,6 +235,12 @@ def test_a_wrench_at_rest_only_pushes_the_robots_told_to_stand_and_kicks_all():
     w = env.batch.bind("xfrc_applied")[:, env.robot.torso_body_id]
     assert not w[:4].any() and np.all(np.hypot(w[4:, 0], w[4:, 1]) >= 75 - 1e-9)
     assert np.all(env.state.push_age == 0.0)  # the walking robots were kicked all the same
+    env = LmoEnv(load_config("env", [*over[:-2], "env.push.wrench_moving_share=0.5", "env.curriculum.calm_share=0"]), num_envs=8)
+    env.set_curriculum_level(2.0)
+    env.commands.set_external(np.arange(8), np.array([[1.0, 0.0, 0.0, stand]] * 4 + [[0.0, 0.0, 0.0, stand]] * 4))
+    env.step(np.zeros((8, 12)))
+    force = np.hypot(*env.batch.bind("xfrc_applied")[:, env.robot.torso_body_id, :2].T)
+    assert np.all((force[:4] >= 37.5 - 1e-9) & (force[:4] <= 75 + 1e-9)) and np.all(force[4:] >= 75 - 1e-9)
 
 
 def test_the_torso_wrench_reaches_full_strength_at_wrench_full_at():

@@ -180,10 +180,13 @@ class LmoEnv:
         self._noise_enabled = bool(e["observation_noise"])
         p = e["push"]  # runs saved before torso pushes existed pushed by velocity only
         self._push = {**p, "force_n": float(p.get("force_n", 0.0)), "torque_nm": float(p.get("torque_nm", 0.0)),
-                      "duration_s": float(p.get("duration_s", 0.1)), "wrench_at_rest_only": bool(p.get("wrench_at_rest_only", False)),
-                      "wrench_full_at": float(p.get("wrench_full_at", 1.0))}
+                      "duration_s": float(p.get("duration_s", 0.1)), "wrench_full_at": float(p.get("wrench_full_at", 1.0)),
+                      # the share of the wrench robots told to move get; wrench_at_rest_only is share 0
+                      "wrench_moving_share": 0.0 if p.get("wrench_at_rest_only") else float(p.get("wrench_moving_share", 1.0))}
         if not 0.0 < self._push["wrench_full_at"] <= 1.0:
             raise ConfigError(f"config key 'env.push.wrench_full_at' must lie in (0, 1], got {self._push['wrench_full_at']}")
+        if not 0.0 <= self._push["wrench_moving_share"] <= 1.0:
+            raise ConfigError(f"config key 'env.push.wrench_moving_share' must lie in [0, 1], got {self._push['wrench_moving_share']}")
         soft = float(e["soft_joint_limit"])
         mid, half = r.joint_range.mean(1), (r.joint_range[:, 1] - r.joint_range[:, 0]) / 2
         self._soft_limits = np.stack([mid - soft * half, mid + soft * half], 1)
@@ -435,7 +438,8 @@ class LmoEnv:
         the wrench reaches only robots told to stand, where the protocol pushes them (trained under it while walking
         too, t15, t49 and t54 lost the suite's walking). Off by default: t67 and t68 with it fell under the protocol's
         push more often than the default (docs/teacher.md, session 40). The wrench reaches full strength once the
-        disturbance level reaches wrench_full_at (1: with the rest of the disturbance), rising in proportion before."""
+        disturbance level reaches wrench_full_at (1: with the rest of the disturbance), rising in proportion before;
+        robots told to move get wrench_moving_share of it (wrench_at_rest_only: none)."""
         p = self._push
         if not p["enabled"]:
             return
@@ -452,8 +456,8 @@ class LmoEnv:
             self._qvel[due] = qvel
         if p["force_n"] > 0 or p["torque_nm"] > 0:
             held = min(self.disturbance / p["wrench_full_at"], 1.0) * self.disturbed[due]
-            if p["wrench_at_rest_only"]:
-                held = held * ~is_moving(self.commands.u[due], self.reference[due])
+            if p["wrench_moving_share"] < 1.0:
+                held = held * np.where(is_moving(self.commands.u[due], self.reference[due]), p["wrench_moving_share"], 1.0)
             f = p["force_n"] * held * rng.uniform(0.5, 1.0, k)
             ang = rng.uniform(-np.pi, np.pi, k)
             wrench = np.zeros((k, 6))
