@@ -22,10 +22,12 @@ def test_each_push_is_measured_until_the_next_one_and_the_fall_is_charged_to_the
     assert first["fall_after_s"] is None
     assert second["com_speed"] == 0.0 and second["touchdowns"] == 1 and second["fatal"]  # the falling tick not counted
     assert np.isclose(second["fall_after_s"], 1.0)
+    assert np.isclose(first["first_step_s"], 0.3) and np.isclose(second["first_step_s"], 0.4)
     (quick,) = push_responses(synthetic_trace(3.1, []), interval_s=3.0, fell=True)  # down 0.1 s after the push
     assert quick["fatal"] and 0.15 < quick["com_speed"] < 0.26 and np.isclose(quick["fall_after_s"], 0.1)
     stood = push_responses(synthetic_trace(10.0, []), interval_s=3.0, fell=False)
     assert [r["push_s"] for r in stood] == [3.0, 6.0, 9.0] and not any(r["fatal"] for r in stood)
+    assert all(r["first_step_s"] is None for r in stood)  # no step after any push
 
 
 def test_a_folder_without_a_report_or_its_traces_is_a_clear_error(tmp_path, capsys):

@@ -3,9 +3,10 @@
 
 The report folder is one that ``python -m twist_lmo.eval ... --trace`` wrote (its report.json names the suite, whose
 scenarios give the push interval). Per push: the CoM's horizontal speed ``after_s`` after it began, the touchdowns
-until the next push or the fall, and whether the run fell before the next push. A push that topples the robot
-although its CoM moves slowly, or after many steps, points at the policy's recovery rather than at the push's
-momentum (docs/teacher.md, session 40).
+until the next push or the fall, how soon the first of them came, and whether the run fell before the next push. A
+push that topples the robot although its CoM moves slowly, or after many steps, points at the policy's recovery
+rather than at the push's momentum (docs/teacher.md, session 40); a first step that comes late, at its timing
+(session 41).
 """
 
 from __future__ import annotations
@@ -37,8 +38,9 @@ def read_trace(path: Path) -> dict[str, np.ndarray]:
 def push_responses(trace: dict[str, np.ndarray], interval_s: float, fell: bool, after_s: float = 0.2) -> list[dict]:
     """One record per push the run lived to meet (pushes begin at interval_s, 2 interval_s, ...): ``com_speed``
     (m/s, averaged over the ``after_s`` after the push began), ``touchdowns`` (summed from the push to the next
-    one or the run's end), ``fatal`` (the run fell before the next push) and ``fall_after_s`` (s from the push to
-    the fall, fatal pushes only)."""
+    one or the run's end), ``first_step_s`` (s from the push to the first of those touchdowns, None without one),
+    ``fatal`` (the run fell before the next push) and ``fall_after_s`` (s from the push to the fall, fatal pushes
+    only)."""
     t, touch = trace["t"], trace["touchdowns"]
     com = np.stack([trace["com_x"], trace["com_y"]], axis=1)
     end = float(t[-1])
@@ -50,7 +52,9 @@ def push_responses(trace: dict[str, np.ndarray], interval_s: float, fell: bool, 
         fatal = bool(fell) and stop == end
         speed = float(np.hypot(*(com[later] - com[before])) / (t[later] - t[before]))
         window = (t >= start) & (t < stop)  # (a fatal push's window ends before the falling tick)
-        out.append({"push_s": float(start), "com_speed": speed, "touchdowns": int(touch[window].sum()), "fatal": fatal,
+        steps = t[window & (touch > 0)]
+        out.append({"push_s": float(start), "com_speed": speed, "touchdowns": int(touch[window].sum()),
+                    "first_step_s": round(float(steps[0]) - float(start), 3) if len(steps) else None, "fatal": fatal,
                     "fall_after_s": round(end - float(start), 3) if fatal else None})
     return out
 
@@ -61,6 +65,10 @@ def _span(values: list[float], fmt: str = "{:.2f}") -> str:
     return f"{fmt.format(min(values))}–{fmt.format(max(values))} (median {fmt.format(float(np.median(values)))})"
 
 
+def _first_steps(records: list[dict]) -> list[float]:
+    return [r["first_step_s"] for r in records if r["first_step_s"] is not None]
+
+
 def response_table(report_dir: Path, scenarios: list[str] | None = None, after_s: float = 0.2) -> str:
     """A markdown row per pushed scenario of the report: pushes met, fatal, and the figures above."""
     report_path = report_dir / "report.json"
@@ -69,7 +77,8 @@ def response_table(report_dir: Path, scenarios: list[str] | None = None, after_s
     report = json.loads(report_path.read_text())
     spec = command_spec(load_config("env"))  # the suite is read for its pushes alone, which no command spec changes
     lines = ["| scenario | pushes met | fatal | CoM speed after (m/s) | touchdowns after a fatal push | touchdowns after a "
-             "survived push | fall after the fatal push (s) |", "|---|---|---|---|---|---|---|"]
+             "survived push | first step after a fatal push (s) | first step after a survived push (s) | fall after "
+             "the fatal push (s) |", "|---|---|---|---|---|---|---|---|---|"]
     for suite_name, suite_report in report["suites"].items():
         path = Path(suite_report["path"])
         suite = load_suite(path if path.is_absolute() else PROJECT_ROOT / path, spec)
@@ -87,6 +96,7 @@ def response_table(report_dir: Path, scenarios: list[str] | None = None, after_s
             survived = [r for r in records if not r["fatal"]]
             lines.append(f"| {sc.name} | {len(records)} | {len(fatal)} | {_span([r['com_speed'] for r in records])} | "
                          f"{_span([r['touchdowns'] for r in fatal], '{:.0f}')} | {_span([r['touchdowns'] for r in survived], '{:.0f}')} | "
+                         f"{_span(_first_steps(fatal))} | {_span(_first_steps(survived))} | "
                          f"{_span([r['fall_after_s'] for r in fatal])} |")
     return "\n".join(lines)
 
