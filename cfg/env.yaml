@@ -177,9 +177,10 @@ env:
                                     #   with 150 N / 30 N m, t67 fell in 10 of 10 sway_diagnostic push_force runs, t68
                                     #   (recovery steps free) in 8, the default t66 in 6 (docs/teacher.md, session 40)
     wrench_full_at: 1.0             # disturbance level at which the torso wrench is at full strength, rising in proportion
-                                    #   before (1: with the arms and payloads; t67 and t68 met the full 150 N only in
-                                    #   their last ~9 of 58 minutes)
-    wrench_moving_share: 1.0        # share of the wrench for robots told to move (wrench_at_rest_only: 0)
+                                    #   before (1: with the arms and payloads). t69 at 0.3 (the full 150 N from minute
+                                    #   ~31, not ~49) fell in 10 of 10 push_force runs (docs/teacher.md, session 41)
+    wrench_moving_share: 1.0        # share of the wrench for robots told to move (wrench_at_rest_only: 0). t70 at 0.5
+                                    #   fell in 9 of 10 push_force runs and walked forward 17 % slow (session 41)
 
   randomization:                    # applied per env at reset; each switchable
     friction: {enabled: true, range: [0.4, 1.25]}

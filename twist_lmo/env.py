@@ -439,7 +439,8 @@ class LmoEnv:
         too, t15, t49 and t54 lost the suite's walking). Off by default: t67 and t68 with it fell under the protocol's
         push more often than the default (docs/teacher.md, session 40). The wrench reaches full strength once the
         disturbance level reaches wrench_full_at (1: with the rest of the disturbance), rising in proportion before;
-        robots told to move get wrench_moving_share of it (wrench_at_rest_only: none)."""
+        robots told to move get wrench_moving_share of it (wrench_at_rest_only: none). Neither helped: t69 and t70
+        fell under the protocol's push in 10 and 9 of 10 runs (session 41)."""
         p = self._push
         if not p["enabled"]:
             return
