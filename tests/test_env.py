@@ -223,39 +223,41 @@ def test_torso_pushes_are_held_for_their_duration_and_scaled_by_the_disturbance(
     assert not xfrc[:, torso, :3].any() and np.allclose(env.state.push_age, 4 * env.dt)
 
 
+PUSH_EVERY_STEP = ["env.threads=1", "env.push.force_n=150", "env.push.interval_s=[0.02,0.02]", "env.curriculum.calm_share=0"]
+
+
+def first_torso_wrench(over: list[str], level: float, num_envs: int, walking: int = 0) -> tuple[LmoEnv, np.ndarray]:
+    """One control step at a curriculum ``level``, the first ``walking`` robots told to walk forward, the others to
+    stand: the env and the (num_envs, 6) torso wrench the push put on."""
+    env = LmoEnv(load_config("env", PUSH_EVERY_STEP + over), num_envs=num_envs)
+    env.set_curriculum_level(level)
+    stand = env.command_spec.stand_height
+    u = np.array([[1.0, 0.0, 0.0, stand]] * walking + [[0.0, 0.0, 0.0, stand]] * (num_envs - walking))
+    env.commands.set_external(np.arange(num_envs), u)
+    env.step(np.zeros((num_envs, 12)))
+    return env, env.batch.bind("xfrc_applied")[:, env.robot.torso_body_id].copy()
+
+
 def test_robots_told_to_move_get_the_wrench_moving_share_and_all_are_kicked():
     """wrench_at_rest_only: none of the torso wrench while moving; wrench_moving_share 0.5: half."""
-    over = ["env.threads=1", "env.push.max_velocity=0.5", "env.push.force_n=150", "env.push.torque_nm=30",
-            "env.push.interval_s=[0.02,0.02]", "env.push.wrench_at_rest_only=true", "env.curriculum.calm_share=0"]
-    env = LmoEnv(load_config("env", over), num_envs=8)
-    env.set_curriculum_level(2.0)
-    stand = env.command_spec.stand_height
-    env.commands.set_external(np.arange(8), np.array([[1.0, 0.0, 0.0, stand]] * 4 + [[0.0, 0.0, 0.0, stand]] * 4))
-    env.step(np.zeros((8, 12)))
-    w = env.batch.bind("xfrc_applied")[:, env.robot.torso_body_id]
+    kicks = ["env.push.max_velocity=0.5", "env.push.torque_nm=30"]
+    env, w = first_torso_wrench(kicks + ["env.push.wrench_at_rest_only=true"], 2.0, 8, walking=4)
     assert not w[:4].any() and np.all(np.hypot(w[4:, 0], w[4:, 1]) >= 75 - 1e-9)
     assert np.all(env.state.push_age == 0.0)  # the walking robots were kicked all the same
-    env = LmoEnv(load_config("env", [*over[:-2], "env.push.wrench_moving_share=0.5", "env.curriculum.calm_share=0"]), num_envs=8)
-    env.set_curriculum_level(2.0)
-    env.commands.set_external(np.arange(8), np.array([[1.0, 0.0, 0.0, stand]] * 4 + [[0.0, 0.0, 0.0, stand]] * 4))
-    env.step(np.zeros((8, 12)))
-    force = np.hypot(*env.batch.bind("xfrc_applied")[:, env.robot.torso_body_id, :2].T)
+    _, w = first_torso_wrench(kicks + ["env.push.wrench_moving_share=0.5"], 2.0, 8, walking=4)
+    force = np.hypot(w[:, 0], w[:, 1])
     assert np.all((force[:4] >= 37.5 - 1e-9) & (force[:4] <= 75 + 1e-9)) and np.all(force[4:] >= 75 - 1e-9)
 
 
 def test_the_torso_wrench_reaches_full_strength_at_wrench_full_at():
-    over = ["env.threads=1", "env.push.max_velocity=0", "env.push.force_n=150", "env.push.torque_nm=0",
-            "env.push.interval_s=[0.02,0.02]", "env.curriculum.calm_share=0"]
+    over = ["env.push.max_velocity=0", "env.push.torque_nm=0"]
     forces = {}
     for full_at in (1.0, 0.5):
-        env = LmoEnv(load_config("env", over + [f"env.push.wrench_full_at={full_at}"]), num_envs=16)
-        env.set_curriculum_level(1.5)  # disturbance 0.5
-        env.step(np.zeros((16, 12)))
-        w = env.batch.bind("xfrc_applied")[:, env.robot.torso_body_id]
+        _, w = first_torso_wrench(over + [f"env.push.wrench_full_at={full_at}"], 1.5, 16)  # disturbance 0.5
         forces[full_at] = np.hypot(w[:, 0], w[:, 1])
     assert np.all(forces[1.0] <= 75 + 1e-9) and np.all(forces[0.5] >= 75 - 1e-9)
     with pytest.raises(ConfigError, match="env.push.wrench_full_at"):
-        LmoEnv(load_config("env", over + ["env.push.wrench_full_at=0"]), num_envs=2)
+        LmoEnv(load_config("env", PUSH_EVERY_STEP + over + ["env.push.wrench_full_at=0"]), num_envs=2)
 
 
 def test_upper_body_speed_is_how_far_its_targets_moved_in_a_control_step():
