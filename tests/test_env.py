@@ -7,6 +7,7 @@ import pytest
 
 from twist_lmo.config import ConfigError, load_config
 from twist_lmo.env import LmoEnv
+from twist_lmo.mdp import observations as obs_terms
 from twist_lmo.schema import ObsSchema, SchemaMismatch
 
 
@@ -142,6 +143,26 @@ def test_the_centre_of_mass_follows_randomised_masses_and_payloads():
     env.batch.forward()
     true1 = (mass[1, robot, None] * xipos[1, robot]).sum(axis=0) / mass[1, robot].sum()
     np.testing.assert_allclose(env.batch.bind("subtree_com")[1, env.robot.pelvis_body_id], true1, atol=1e-9)
+
+
+def test_the_com_velocity_is_the_whole_body_momentum_in_the_heading_frame():
+    """A robot in the air keeps its horizontal momentum whatever its joints do: set moving at (0.4, -0.3) m/s, world,
+    and turned 90 degrees, its CoM velocity reads about (-0.3, -0.4) in the heading frame (forward is world +y)."""
+    env = LmoEnv(load_config("env", ["env.threads=1", "env.push.enabled=false", "env.upper_body.enabled=false"]), num_envs=1)
+    qpos, qvel = env.batch.bind("qpos"), env.batch.bind("qvel")
+    qpos[0, 2] += 1.0
+    qpos[0, 3:7] = [np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)]
+    qvel[0, :] = 0.0
+    qvel[0, 0:2] = [0.4, -0.3]
+    for _ in range(2):  # the first step's difference starts from the CoM at reset, before it was lifted
+        env.step(np.zeros((1, 12)))
+    yaw = env.state.yaw[0]  # 90 degrees, give or take what the joints' motion turned the base in the air
+    assert abs(yaw - np.pi / 2) < 0.02
+    expected = [0.4 * np.cos(yaw) - 0.3 * np.sin(yaw), -0.4 * np.sin(yaw) - 0.3 * np.cos(yaw)]  # about (-0.3, -0.4)
+    np.testing.assert_allclose(obs_terms.TERMS["com_lin_vel"][0](env.state)[0], expected, atol=5e-4)
+    offset = obs_terms.TERMS["com_offset"][0](env.state)
+    feet_mid = env.state.foot_pos[0, :, :2].mean(axis=0)
+    np.testing.assert_allclose(offset[0], [env.state.com[0, 1] - feet_mid[1], -(env.state.com[0, 0] - feet_mid[0])], atol=1e-3)
 
 
 @pytest.mark.parametrize("history", [0, 5])

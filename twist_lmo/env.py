@@ -36,7 +36,7 @@ from twist_lmo.robot import CONTACT_FORCE_N, Robot, quat_to_rot
 from twist_lmo.schema import ObsGroup, ObsSchema, ObsTerm, SchemaMismatch
 from twist_lmo.upper_body import UpperBodyStream
 
-STEP_EVENT_FIELDS = ("first_contact", "touchdown", "feet_air_time", "foot_vel", "joint_acc")  # State fields of a step's own read
+STEP_EVENT_FIELDS = ("first_contact", "touchdown", "feet_air_time", "foot_vel", "joint_acc", "com_vel")  # State fields of a step's own read
 _TERM_KEYS = {"scale", "noise", "clip"}
 
 
@@ -222,6 +222,7 @@ class LmoEnv:
         self.prev_contact = np.ones((n, 2), bool)
         self.swing_peak = np.zeros((n, 2))
         self.prev_foot_pos = np.zeros((n, 2, 3))
+        self.prev_com = np.zeros((n, 3))
         self.prev_joint_vel = np.zeros((n, j))
         self.push_timer = np.zeros(n)
         self.push_wrench = np.zeros((n, 6))  # torso wrench of the current push, world frame
@@ -319,6 +320,7 @@ class LmoEnv:
         self.swing_peak[ids] = 0.0
         self.prev_foot_pos[ids] = self._site_xpos[ids][:, r.foot_site_ids]
         self.prev_foot_rel[ids] = self.prev_foot_pos[ids] - self._qpos[ids][:, None, 0:3]
+        self.prev_com[ids] = self._subtree_com[ids, r.pelvis_body_id]
         self.odometry_xy[ids] = self._qpos[ids][:, 0:2]
         self.odometry_goal[ids] = self.odometry_xy[ids]
         self.odometry_vel[ids] = 0.0
@@ -503,6 +505,7 @@ class LmoEnv:
         foot_pos = self._site_xpos[:, r.foot_site_ids]
         foot_force = self._sensordata[:, r.foot_touch_sensor_adr]
         contact = foot_force > CONTACT_FORCE_N
+        com = self._subtree_com[:, r.pelvis_body_id].copy()
         if advance:
             first_contact = contact & ~self.prev_contact
             touchdown, self.swing_peak = count_steps(contact, self.prev_contact, foot_pos[:, :, 2], self.swing_peak)
@@ -512,6 +515,8 @@ class LmoEnv:
             self.prev_contact = contact
             foot_vel = (foot_pos - self.prev_foot_pos) / self.dt
             self.prev_foot_pos = foot_pos.copy()
+            com_vel = (com - self.prev_com) / self.dt
+            self.prev_com = com.copy()
             joint_acc = (joint_vel - self.prev_joint_vel) / self.dt
             self.prev_joint_vel = joint_vel.copy()
         else:
@@ -519,6 +524,7 @@ class LmoEnv:
             touchdown = np.zeros_like(contact)
             air_time = self.feet_air_time.copy()
             foot_vel = np.zeros_like(foot_pos)
+            com_vel = np.zeros_like(com)
             joint_acc = np.zeros_like(joint_vel)
         yaw = yaw_of(rot)
         xy = qpos[:, 0:2]
@@ -561,7 +567,8 @@ class LmoEnv:
             first_contact=first_contact,
             touchdown=touchdown,
             feet_air_time=air_time,
-            com=self._subtree_com[:, r.pelvis_body_id].copy(),
+            com=com,
+            com_vel=com_vel,
             torso_ang_vel=self._cvel[:, r.torso_body_id, 0:3].copy(),
             command=self.commands.u.copy(),
             reference=self.reference.copy(),

@@ -10,6 +10,7 @@ from typing import Callable
 
 import numpy as np
 
+from twist_lmo.commands import rotate_planar
 from twist_lmo.mdp.state import State
 
 TERMS: dict[str, tuple[Callable[[State], np.ndarray], Callable[[int, int], int]]] = {}
@@ -113,6 +114,20 @@ def position_error(s: State) -> np.ndarray:
 @term(1)
 def base_height(s: State) -> np.ndarray:
     return s.base_pos[:, 2:3]
+
+
+@term(2)
+def com_offset(s: State) -> np.ndarray:
+    """The whole-body CoM minus the feet's midpoint, horizontal, heading frame (m). With ``com_lin_vel``, what tells a
+    push (the CoM at 0.22-0.53 m/s within 0.3 s) from the protocol's arm motion (at most 0.21 m/s, t70's traces): the
+    pelvis, which ``base_lin_vel`` measures, reaches 0.33 m/s under the arms alone."""
+    return rotate_planar(s.com[:, :2] - s.foot_pos[:, :, :2].mean(axis=1), -s.yaw)
+
+
+@term(2)
+def com_lin_vel(s: State) -> np.ndarray:
+    """The whole-body CoM's horizontal velocity, heading frame (m/s)."""
+    return rotate_planar(s.com_vel[:, :2], -s.yaw)
 
 
 @term(2)

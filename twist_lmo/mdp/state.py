@@ -31,6 +31,7 @@ class State:
     touchdown: np.ndarray  # (N,2) bool: a step ended this step (first contact after a lift, footsteps.py)
     feet_air_time: np.ndarray  # (N,2) s airborne before this touchdown (or so far)
     com: np.ndarray  # (N,3) whole-body centre of mass, world
+    com_vel: np.ndarray  # (N,3) its velocity, world, finite difference over one control step
     torso_ang_vel: np.ndarray  # (N,3) torso angular velocity, world
     command: np.ndarray  # (N,4) u = [s_x, s_y, s_psi, h*]
     reference: np.ndarray  # (N,4) shaped [vx, vy, wz, h]

@@ -50,6 +50,8 @@ TERM_MIRRORS = {
     "base_lin_vel": (None, [1, -1, 1]),
     "position_error": (None, [1, -1]),
     "base_height": (None, [1]),
+    "com_offset": (None, [1, -1]),
+    "com_lin_vel": (None, [1, -1]),
     "foot_contact_forces": ([1, 0], [1, 1]),
     "foot_heights": ([1, 0], [1, 1]),
     "friction": (None, [1]),
