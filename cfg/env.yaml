@@ -17,6 +17,8 @@ env:
                                     #   has ended when the reference comes to rest (braking), or after that (at_rest, until
                                     #   session 22: t37 made 81 of its 104 touchdowns at rest within 0.4 s of it). t38 with
                                     #   braking: 5 of 70 lmo_basic runs with 3+ extra touchdowns, t37 10 (docs/teacher.md)
+    step_request: false             # one more action, with which the policy may call for the swing while told to stand
+                                    #   (twist_lmo/gait.py; t72, session 42, docs/teacher.md)
     squat:                          # squat posture from the reference height: hip-over-ankle = L cos(a0 + a),
       leg_length: 0.632             #   L, m   (fitted to assets/g1_23dof.xml's kinematics, tests/test_gait.py)
       base_flexion: 0.15            #   a0, rad

@@ -31,6 +31,7 @@ KINDS = {
     "student_gru": [*STUDENT, *RNN, "train.runner.actor.rnn_type=gru"],
     "student_estimator": [*STUDENT, "train.runner.actor.class_name=twist_lmo.estimator:VelocityEstimatorMLP", "train.runner.actor.estimate_dim=3"],
     "teacher_lstm": [*RNN, "train.runner.actor.rnn_type=lstm", "train.runner.actor.rnn_num_layers=2"],
+    "student_step_request": [*STUDENT, "env.gait_prior.step_request=true"],  # a 13th action (gait.py)
 }
 SHORT_SUITE = """
 name: tiny
@@ -87,7 +88,10 @@ def test_parity_for_each_policy_kind(exports, kind):
     hist = {"student_history": 5, "student_odometry": 2}.get(kind, 0)
     assert meta["observation"]["history_length"] == hist
     assert layout == {"teacher_mlp": ["started"], "student_history": ["started", "history"], "student_odometry": ["started", "history"],
-                      "student_gru": ["started", "rnn_h"], "student_estimator": ["started"], "teacher_lstm": ["started", "rnn_h", "rnn_c"]}[kind]
+                      "student_gru": ["started", "rnn_h"], "student_estimator": ["started"], "teacher_lstm": ["started", "rnn_h", "rnn_c"],
+                      "student_step_request": ["started"]}[kind]
+    assert meta["control"]["gait_prior"]["step_request"] == (kind == "student_step_request")
+    assert [o["shape"][1] for o in meta["model"]["outputs"][:2]] == [12, 13 if kind == "student_step_request" else 12]  # targets, action
     names = [t["name"] for t in meta["observation"]["terms"]]
     odometry_terms = set(deploy.ODOMETRY_TERMS)
     assert odometry_terms & set(names) == (odometry_terms if kind == "student_odometry" else set())
@@ -191,7 +195,7 @@ def test_refuses_missing_and_extra_metadata(copy_of):
 def test_refuses_other_format_version_and_inconsistent_sizes(copy_of):
     d = copy_of()
     _edit_meta(d, lambda m: m.update(format_version=99))
-    with pytest.raises(DeployError, match=r"format_version 99 is not one this version reads \(2, 3, 4, 5, 6\)"):
+    with pytest.raises(DeployError, match=r"format_version 99 is not one this version reads \(2, 3, 4, 5, 6, 7\)"):
         load_policy(d)
     d = copy_of()
     _edit_meta(d, lambda m: m["commands"].update(stop_goal="halt"))
@@ -325,10 +329,21 @@ def _quiet_env(cfg, n):
     return LmoEnv(c, seed=3, threads=1)
 
 
-@pytest.mark.parametrize("kind", ["student_history", "student_odometry", "teacher_lstm"])
+@pytest.mark.parametrize("kind", ["student_history", "student_odometry", "teacher_lstm", "student_step_request"])
 def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
     d = exports[kind][0]
     ctl = LmoController.load(d, batch=2)
+    tick, asked = [0], []
+    if ctl.gait_prior.step_request:  # the tiny policy never asks for a step: robot 0 asks, standing, every other 25 ticks
+        graph = ctl.policy._run
+
+        def asking(frame, privileged, state):
+            targets, action, next_state = graph(frame, privileged, state)
+            action = np.array(action)
+            action[0, 12] = -0.9 if tick[0] < 100 and tick[0] // 25 % 2 == 0 else 0.0
+            return targets, action, next_state
+
+        ctl.policy._run = asking
     actor = load_actor(run_dir(f"exp_{kind}"))
     env = _quiet_env(actor.cfg, 2)
     env.reset()
@@ -355,6 +370,8 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
         stance_speed = max(stance_speed, np.abs(s.odometry_stance_vel[1]).max())
         assert targets.shape == (2, 12)
         _, _, dones, _ = env.step(ctl.last_action)
+        tick[0] += 1
+        asked.append((ctl.phase[0], ctl.envelope[0]))
         envelope = max(envelope, ctl.envelope[1])
         kept = ~dones  # a reset sets ctrl back to the default pose
         np.testing.assert_allclose(env.batch.bind("ctrl")[kept][:, leg_ctrl], targets[kept], atol=1e-6)  # control.target, prior included
@@ -368,6 +385,9 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
     if env.command_spec.stop_goal == "braking":  # the stop's cap was in the frames compared
         assert leads[101] > 0.25 and leads[102] < 0.1  # as in training: the cap acts on the reference the stop shaped
     assert envelope == 1.0 and np.ptp(ctl.gait_prior.leg_offsets(np.linspace(0, 1, 5), np.ones(5))) > 0.3
+    if ctl.gait_prior.step_request:  # robot 0's requests swung its right leg first, from a restarted clock, as the env did
+        phase, env0 = np.array(asked).T
+        assert env0.max() == 1.0 and np.sum((phase == 0.5) & (env0 > 0) & (env0 < 0.2)) >= 2
     # single-robot form: 1-D inputs give 1-D targets
     one = LmoController.load(d)
     s = env.state

@@ -79,6 +79,35 @@ def test_prior_lifts_the_foot_in_the_model_only_while_moving():
     assert h[:, 0].max() < 0.01  # the standing one keeps both feet down
 
 
+def test_a_step_request_restarts_the_clock_for_the_leg_it_names_and_drives_the_envelope():
+    g = GaitPrior(0.3, 0.2, step_request=True)
+    request = np.array([0.9, -0.9, 0.2, 0.9])
+    phase = g.requested_phase(np.full(4, 0.3), np.array([0.0, 0.0, 0.0, 0.5]), request)
+    np.testing.assert_allclose(phase, [0.0, 0.5, 0.3, 0.3])  # left first, right first, too weak, swing already on
+    at_rest, e = np.tile([0.0, 0.0, 0.0, 0.78], (3, 1)), np.zeros(3)
+    for _ in range(10):
+        e = g.envelope(e, at_rest, at_rest, SPEC, request[:3])
+    np.testing.assert_allclose(e, [1.0, 1.0, 0.0])
+
+
+@pytest.mark.parametrize("sign, lifted", [(1.0, 0), (-1.0, 1)])
+def test_a_step_request_at_rest_swings_the_leg_it_names_in_the_model(sign, lifted):
+    cfg = evaluation_config(load_config("env", ["env.threads=1", "env.gait_prior.step_request=true"]), 2, 5.0)
+    env = LmoEnv(cfg, seed=0, threads=1)
+    assert env.num_actions == 13 and env.schema["policy"].terms[-1].size == 13  # last_action carries the request
+    env.reset()
+    env.commands.set_external(np.arange(2), np.array([[0, 0, 0, 0.78]] * 2, float))
+    a = np.zeros((2, 13))
+    a[0, 12] = sign  # robot 0 asks for a step, robot 1 does not
+    heights = []
+    for _ in range(20):  # half a gait period: the named leg's swing
+        env.step(a)
+        heights.append(env.state.foot_pos[:, :, 2].copy())
+    h = np.array(heights)  # (steps, robot, foot)
+    assert h[:, 0, lifted].max() > 0.02 and h[:, 0, 1 - lifted].max() < 0.01  # (2.4 cm with zero actions)
+    assert h[:, 1].max() < 0.01  # no request: both feet stay down
+
+
 def test_bad_prior_config_names_the_key():
     cfg = load_config("env")
     cfg["env"]["gait_prior"]["amplitude"] = 2.0
@@ -87,6 +116,13 @@ def test_bad_prior_config_names_the_key():
     cfg = load_config("env")
     cfg["env"]["gait_prior"]["fade"] = "late"
     with pytest.raises(ConfigError, match="env.gait_prior.fade"):
+        GaitPrior.from_cfg(cfg)
+    cfg = load_config("env")
+    cfg["env"]["gait_prior"]["step_request"] = "yes"
+    with pytest.raises(ConfigError, match="env.gait_prior.step_request"):
+        GaitPrior.from_cfg(cfg)
+    cfg = load_config("env", ["env.gait_prior.step_request=true", "env.gait_prior.amplitude=0"])
+    with pytest.raises(ConfigError, match="'env.gait_prior.step_request' needs a swing"):
         GaitPrior.from_cfg(cfg)
     cfg = load_config("env")
     cfg["env"]["gait_prior"]["squat"]["leg_length"] = 0.05

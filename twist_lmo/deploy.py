@@ -37,9 +37,9 @@ from twist_lmo.commands import CommandSpec, advance_heading_goal, advance_positi
 from twist_lmo.gait import GaitPrior, reference_at_rest
 from twist_lmo.mdp.observations import TERMS as OBSERVATION_TERMS
 
-FORMAT_VERSION = 6  # 2: control.gait_prior; 3: commands.goal_leash, the squat posture in control.gait_prior; 4: control.odometry_stance;
-# 5: commands.stop_goal; 6: control.gait_prior.fade
-READABLE_VERSIONS = (2, 3, 4, 5, 6)  # a version-2 export has no heading goal and no squat posture, and runs as trained
+FORMAT_VERSION = 7  # 2: control.gait_prior; 3: commands.goal_leash, the squat posture in control.gait_prior; 4: control.odometry_stance;
+# 5: commands.stop_goal; 6: control.gait_prior.fade; 7: control.gait_prior.step_request
+READABLE_VERSIONS = (2, 3, 4, 5, 6, 7)  # a version-2 export has no heading goal and no squat posture, and runs as trained
 BACKENDS = {"onnx": "policy.onnx", "torchscript": "policy.pt"}
 BACKEND_ALIASES = {"jit": "torchscript", "pt": "torchscript", "ort": "onnx"}
 
@@ -97,6 +97,11 @@ def _check_keys(d, keys: Sequence[str], where: str, path: Path) -> None:
         raise DeployError(f"{path}: metadata is incomplete: '{where}' is missing {missing} (re-export with this version)")
     if extra:
         raise DeployError(f"{path}: metadata has unknown keys in '{where}': {extra} (written by another exporter version?)")
+
+
+def num_actions(meta: dict) -> int:
+    """The policy's action size: one per action joint, and a step request after them (gait.py) if it makes one."""
+    return len(meta["robot"]["action_joint_names"]) + int(meta["control"]["gait_prior"].get("step_request", False) is True)
 
 
 def odometry_stance(meta: dict) -> str:
@@ -224,7 +229,7 @@ class DeployedStep:
         self.frame_size = int(obs["frame_size"])
         self.privileged_size = int(obs["privileged_size"]) if "privileged" in obs["groups"] else 0
         self.state_size = int(meta["state"]["size"])
-        self.num_actions = len(meta["robot"]["action_joint_names"])
+        self.num_actions = num_actions(meta)
 
     @property
     def needs_privileged(self) -> bool:
@@ -452,7 +457,7 @@ class LmoController:
                     f"the policy observes '{name}', which LmoController cannot build from one tick of measurements "
                     f"(it builds {list(CONTROLLER_TERMS)}); build the frame yourself and use DeployedStep"
                 )
-            built = OBSERVATION_TERMS[name][1](len(self.joint_names), len(self.action_joint_names))
+            built = OBSERVATION_TERMS[name][1](len(self.joint_names), step.num_actions)
             if built != size:
                 raise DeployError(f"policy.json: term '{name}' has size {size}, LmoController builds {built}")
         self.needs_odometry = any(name in ODOMETRY_TERMS for name, _ in self.terms)
@@ -475,7 +480,7 @@ class LmoController:
         self.odometry_window = odometry.WindowVelocity(self.batch, odometry.stance_window_steps(self.gait_period, self.dt), self.dt)
         self.phase = np.zeros(self.batch)
         self.envelope = np.zeros(self.batch)
-        self.last_action = np.zeros((self.batch, len(self.action_joint_names)))
+        self.last_action = np.zeros((self.batch, step.num_actions))
         self.first = np.ones(self.batch, bool)
         self.frame = np.zeros((self.batch, step.frame_size))
         self.reset()
@@ -581,12 +586,15 @@ class LmoController:
         }
         self.frame = np.concatenate([parts[name] for name, _ in self.terms], axis=1)
         priv = None if privileged is None else self._rows(privileged, self.policy.privileged_size, "privileged")
-        self.envelope = self.gait_prior.envelope(self.envelope, u, self.reference, self.spec)
         targets, action, self.state = self.policy(self.frame, self.state, priv)
         self.last_action = action.astype(np.float64)
+        request = self.last_action[:, len(self.default_leg)] if self.gait_prior.step_request else None
+        if request is not None:  # (as the env: the phase restarts before the envelope moves)
+            self.phase = self.gait_prior.requested_phase(self.phase, self.envelope, request)
+        self.envelope = self.gait_prior.envelope(self.envelope, u, self.reference, self.spec, request)
         if self.gait_prior.active:
             prior = self.gait_prior.leg_offsets(self.phase, self.envelope, self.spec.stand_height - self.reference[:, 3])
-            targets = control_targets(action, prior, self.default_leg,
+            targets = control_targets(self.last_action[:, : len(self.default_leg)], prior, self.default_leg,
                                       self.action_scale, self.action_clip, self.leg_range)
         return targets[0] if single else targets
 

@@ -52,6 +52,7 @@ def build_schema(cfg: dict, robot: Robot) -> ObsSchema:
     hist = e["short_history_length"]
     if not isinstance(hist, int) or hist < 0:
         raise ConfigError(f"config key 'env.short_history_length' must be an integer >= 0, got {hist!r}")
+    num_actions = robot.num_legs + int(GaitPrior.from_cfg(cfg).step_request)
     groups = []
     for gname in ("policy", "privileged"):
         spec = e["observations"][gname]
@@ -67,10 +68,10 @@ def build_schema(cfg: dict, robot: Robot) -> ObsSchema:
             bad = set(tcfg) - _TERM_KEYS
             if bad:
                 raise ConfigError(f"config key 'env.observations.{gname}.{name}' has unknown keys {sorted(bad)}")
-            size = obs_terms.TERMS[name][1](robot.num_joints, robot.num_legs)
+            size = obs_terms.TERMS[name][1](robot.num_joints, num_actions)
             terms.append(ObsTerm(name, size, float(tcfg.get("scale", 1.0)), float(tcfg.get("noise", 0.0)), float(tcfg.get("clip", 100.0))))
         groups.append(ObsGroup(gname, tuple(terms), hist if gname == "policy" else 0))
-    return ObsSchema(tuple(groups), meta={"robot": robot.model_name, "num_actions": robot.num_legs, "joint_names": list(robot.joint_names)})
+    return ObsSchema(tuple(groups), meta={"robot": robot.model_name, "num_actions": num_actions, "joint_names": list(robot.joint_names)})
 
 
 def _weighted_terms(section: dict, registry: dict, key: str) -> list[tuple[str, object, float, dict]]:
@@ -148,11 +149,11 @@ class LmoEnv:
         self.decimation = int(e["decimation"])
         self.dt = float(model.opt.timestep * self.decimation)
         self.max_episode_length = int(round(e["episode_length_s"] / self.dt))
-        self.num_actions = self.robot.num_legs
+        self.gait_prior = GaitPrior.from_cfg(cfg)
+        self.num_actions = self.robot.num_legs + int(self.gait_prior.step_request)  # (the request: gait.py)
         self.action_scale = float(e["action_scale"])
         self.action_clip = float(e["action_clip"])
         self.gait_period = float(e["gait_period_s"])
-        self.gait_prior = GaitPrior.from_cfg(cfg)
         self.rng = np.random.default_rng(e["seed"] if seed is None else seed)
         if row_seeds is not None and len(row_seeds) != self.num_envs:
             raise ValueError(f"row_seeds has {len(row_seeds)} seeds for {self.num_envs} envs")
@@ -374,11 +375,14 @@ class LmoEnv:
         ctrl = self._ctrl
         # the prior follows the command the policy observed (an external command set since then takes effect next step)
         observed = self.state
-        self.gait_envelope = self.gait_prior.envelope(self.gait_envelope, observed.command, observed.reference, self.command_spec)
+        legs, request = applied[:, : r.num_legs], applied[:, r.num_legs] if self.gait_prior.step_request else None
+        if request is not None:
+            self.gait_phase = self.gait_prior.requested_phase(self.gait_phase, self.gait_envelope, request)
+        self.gait_envelope = self.gait_prior.envelope(self.gait_envelope, observed.command, observed.reference, self.command_spec, request)
         drop = self.command_spec.stand_height - observed.reference[:, 3]
         prior = self.gait_prior.leg_offsets(self.gait_phase, self.gait_envelope, drop)
         ctrl[:, r.actuator_ids[r.leg_idx]] = control_targets(
-            applied, prior, r.default_joint_pos[r.leg_idx], self.action_scale, self.action_clip, r.joint_range[r.leg_idx]
+            legs, prior, r.default_joint_pos[r.leg_idx], self.action_scale, self.action_clip, r.joint_range[r.leg_idx]
         )
         ctrl[:, r.actuator_ids[r.upper_idx]] = self.upper_body.step(self.dt)
         self._apply_pushes()

@@ -98,7 +98,8 @@ class DeployGraph(nn.Module):
         self.register_buffer("target_hi", torch.tensor(robot.joint_range[leg, 1], dtype=torch.float32))
         self.action_scale = float(e["action_scale"])
         self.action_clip = float(e["action_clip"])
-        self.num_actions = len(leg)
+        self.num_legs = len(leg)
+        self.num_actions = self.num_legs + int(GaitPrior.from_cfg(cfg).step_request)  # the step request after the legs'
         started = "0 on the first tick after a reset (history refilled with the current frame, recurrent state zeroed), 1 afterwards"
         self.layout = [("started", (1,), started)]
         if self.H:
@@ -157,7 +158,7 @@ class DeployGraph(nn.Module):
             z = torch.cat([z, self.estimator(z)], dim=-1)
         a = self.head(self.mlp(z))
         a = torch.clamp(a, -self.action_clip, self.action_clip)
-        targets = torch.maximum(torch.minimum(self.default_leg + self.action_scale * a, self.target_hi), self.target_lo)
+        targets = torch.maximum(torch.minimum(self.default_leg + self.action_scale * a[:, : self.num_legs], self.target_hi), self.target_lo)
         return targets, a, torch.cat(pieces, dim=1)
 
     def wrapper(self) -> nn.Module:
@@ -179,7 +180,7 @@ class DeployGraph(nn.Module):
         sizes = {"frame": self.F, "privileged": self.P, "state": self.state_size}
         inputs = [{"name": n, "shape": ["batch", sizes[n]], "dtype": "float32"} for n in self.input_names]
         outputs = [
-            {"name": "targets", "shape": ["batch", self.num_actions], "dtype": "float32"},
+            {"name": "targets", "shape": ["batch", self.num_legs], "dtype": "float32"},
             {"name": "action", "shape": ["batch", self.num_actions], "dtype": "float32"},
             {"name": "next_state", "shape": ["batch", self.state_size], "dtype": "float32"},
         ]
@@ -380,20 +381,21 @@ def eager_targets(actions: np.ndarray, meta: dict) -> np.ndarray:
     r, c = meta["robot"], meta["control"]
     leg = [r["joint_names"].index(n) for n in r["action_joint_names"]]
     rng = np.asarray(r["joint_range"])[leg]
-    return deploy.control_targets(actions, 0.0, np.asarray(r["default_joint_pos"])[leg], c["action_scale"], c["action_clip"], rng)
+    legs = actions[..., : len(leg)]  # (a step request follows the legs' actions: gait.py)
+    return deploy.control_targets(legs, 0.0, np.asarray(r["default_joint_pos"])[leg], c["action_scale"], c["action_clip"], rng)
 
 
 def replay(step_fn, rec: dict, use_priv: bool, state_size: int) -> tuple[np.ndarray, np.ndarray]:
     steps, n = rec["dones"].shape
     state = np.zeros((n, state_size), np.float32)
-    targets = np.zeros((steps, n, rec["action"].shape[-1]))
-    actions = np.zeros_like(targets)
+    targets, actions = [], []
     for k in range(steps):
         t, a, state = step_fn(rec["frame"][k].astype(np.float32), rec["privileged"][k].astype(np.float32) if use_priv else None, state)
-        targets[k], actions[k] = t, a
+        targets.append(np.asarray(t, np.float64))
+        actions.append(np.asarray(a, np.float64))
         state = np.array(state, np.float32)
         state[rec["dones"][k]] = 0.0
-    return targets, actions
+    return np.stack(targets), np.stack(actions)
 
 
 def parity(actor: TrainedActor, graph: DeployGraph, out_dir: Path, meta: dict, steps: int, envs: int) -> dict:
@@ -422,7 +424,7 @@ def parity(actor: TrainedActor, graph: DeployGraph, out_dir: Path, meta: dict, s
     worst = max(d["targets_max_abs"] for d in diffs.values())
     r, c = meta["robot"], meta["control"]
     leg = [r["joint_names"].index(n) for n in r["action_joint_names"]]
-    unclipped = np.asarray(r["default_joint_pos"])[leg] + c["action_scale"] * ref_a
+    unclipped = np.asarray(r["default_joint_pos"])[leg] + c["action_scale"] * ref_a[..., : len(leg)]
     return {
         "passed": bool(worst <= PARITY_TOL),
         "tolerance": PARITY_TOL,

@@ -26,6 +26,13 @@ action: the upright squat to 0.62 m falls backward after 1.6 s, the leaning one 
   into the rest. t37 (trained with it) made 81 of its 104 touchdowns at rest in lmo_basic (10 seeds) within 0.4 s
   of the rest beginning, and 8 of its 10 failed runs failed on 3 or more (docs/teacher.md, session 22).
 
+``step_request`` (off by default) lets the policy call for the swing while told to stand, with one more action: a
+request above ``REQUEST_THRESHOLD`` drives the envelope toward 1 like a set flag, and one that finds the envelope at
+0 restarts the clock so that the swing begins at once, with the left leg for a positive request and the right for a
+negative one. Why: PPO did not discover foot lift-off on its own (above), and six runs trained under the protocol's
+torso push at rest never learned a quick recovery step (the first one came ~0.5 s after the push; docs/teacher.md,
+sessions 40-41); with the request a recovery step is one output away.
+
 The prior is a deterministic function of the gait clock and the command stream, like the reference shaping: the
 exported controller runs this same code (deploy.LmoController).
 """
@@ -46,6 +53,7 @@ SQUAT_PATTERN = np.array([-1.3, 0.0, 0.0, 2.0, -1.0, 0.0])
 SQUAT_LEAN = 0.3  # torso pitch per unit of squat flexion, forward (what keeps the soles flat)
 _LEFT_RIGHT = np.array([1.0, -1.0])  # the left leg swings while sin(2 pi phase) > 0, the right while it is < 0
 FADES = ("braking", "at_rest")  # when the swing fades out after a stop (GaitPrior.fade, see above)
+REQUEST_THRESHOLD = 0.5  # |step request action| above which the policy calls for the swing (step_request)
 
 
 @dataclass(frozen=True)
@@ -55,6 +63,7 @@ class GaitPrior:
     leg_length: float = 0.0  # m, squat posture (see above); 0 switches the posture off
     base_flexion: float = 0.0  # rad, a0 of the default pose
     fade: str = "at_rest"  # FADES: the envelope reaches 0 as the reference comes to rest, or starts falling then
+    step_request: bool = False  # one more action: the policy may call for the swing at rest (see above)
 
     @classmethod
     def from_cfg(cls, cfg: dict) -> "GaitPrior":
@@ -77,7 +86,12 @@ class GaitPrior:
         fade = c.get("fade", "at_rest")  # runs saved before session 22 faded out once at rest
         if fade not in FADES:
             raise ConfigError(f"config key 'env.gait_prior.fade' must be one of {FADES}, got {fade!r}")
-        return cls(float(amp), float(ramp), float(length), float(a0), fade)
+        request = c.get("step_request", False)  # runs saved before session 42 had none
+        if not isinstance(request, bool):
+            raise ConfigError(f"config key 'env.gait_prior.step_request' must be true or false, got {request!r}")
+        if request and amp <= 0:
+            raise ConfigError("config key 'env.gait_prior.step_request' needs a swing: env.gait_prior.amplitude is 0")
+        return cls(float(amp), float(ramp), float(length), float(a0), fade, request)
 
     @classmethod
     def from_dict(cls, d: dict) -> "GaitPrior":
@@ -85,17 +99,22 @@ class GaitPrior:
         fade = d.get("fade", "at_rest")  # exports before format 6 faded out once at rest
         if fade not in FADES:
             raise ValueError(f"control.gait_prior.fade {fade!r} is not one of {list(FADES)}")
-        return cls(float(d["amplitude"]), float(d["ramp_s"]), float(d.get("leg_length", 0.0)), float(d.get("base_flexion", 0.0)), fade)
+        request = d.get("step_request", False)  # exports before format 7 had none
+        if not isinstance(request, bool):
+            raise ValueError(f"control.gait_prior.step_request must be true or false, got {request!r}")
+        return cls(float(d["amplitude"]), float(d["ramp_s"]), float(d.get("leg_length", 0.0)), float(d.get("base_flexion", 0.0)), fade, request)
 
     def to_dict(self) -> dict:
         return {"amplitude": self.amplitude, "ramp_s": self.ramp_s, "leg_length": self.leg_length,
-                "base_flexion": self.base_flexion, "fade": self.fade, "pattern": SWING_PATTERN.tolist(), "squat_pattern": SQUAT_PATTERN.tolist(),
+                "base_flexion": self.base_flexion, "fade": self.fade, "step_request": self.step_request, "pattern": SWING_PATTERN.tolist(), "squat_pattern": SQUAT_PATTERN.tolist(),
                 "rule": "offset = envelope * amplitude * max(+-sin(2 pi phase), 0) * pattern (left +, right -) "
                         "+ squat_flexion(drop) * squat_pattern; squat_flexion = arccos(cos(base_flexion) - drop / leg_length) "
                         "- base_flexion, drop = max(stand height - reference height, 0); envelope moves at most dt / ramp_s "
                         "per step toward 1 while a command flag is set, else toward 0 (fade at_rest: 1 until the reference "
                         "velocity is at rest) or toward min(1, time_to_rest / ramp_s) (fade braking: time_to_rest = "
-                        "max |reference velocity| / max_accel over x, y, yaw)"}
+                        "max |reference velocity| / max_accel over x, y, yaw). step_request: the action after the legs' is a request; "
+                        "above 0.5 in magnitude it drives the envelope toward 1 as a set flag does, and where the envelope "
+                        "is 0 it first sets the phase to 0 (positive: left leg first) or 0.5 (negative: right leg first)"}
 
     @property
     def active(self) -> bool:
@@ -108,15 +127,25 @@ class GaitPrior:
         c = np.cos(self.base_flexion) - np.maximum(drop, 0.0) / self.leg_length
         return np.arccos(np.maximum(c, -1.0)) - self.base_flexion
 
-    def envelope(self, envelope: np.ndarray, u: np.ndarray, reference: np.ndarray, spec: CommandSpec) -> np.ndarray:
-        """One control step of the envelopes (N,) toward their drive for commands u (N,4) and shaped references
-        (N,4), at most dt / ramp_s per step (see the module docstring for ``fade``)."""
+    def envelope(self, envelope: np.ndarray, u: np.ndarray, reference: np.ndarray, spec: CommandSpec,
+                 request: np.ndarray | None = None) -> np.ndarray:
+        """One control step of the envelopes (N,) toward their drive for commands u (N,4), shaped references (N,4)
+        and the policy's step requests (N,) if any, at most dt / ramp_s per step (module docstring: ``fade``)."""
         if self.fade == "at_rest":
             drive = is_moving(u, reference).astype(float)
         else:
             drive = np.where(flag_set(u), 1.0, np.minimum(time_to_rest(reference, spec) / self.ramp_s, 1.0))
+        if request is not None:
+            drive = np.maximum(drive, np.abs(request) > REQUEST_THRESHOLD)
         step = spec.dt / self.ramp_s
         return envelope + np.minimum(np.maximum(drive - envelope, -step), step)  # stays in [0, 1]
+
+    @staticmethod
+    def requested_phase(phase: np.ndarray, envelope: np.ndarray, request: np.ndarray) -> np.ndarray:
+        """The gait phases (N,) after the policy's step requests (N,): a request that finds the swing off (envelope 0)
+        restarts the clock where the leg it names begins its swing (left: 0, right: 0.5); others leave it running."""
+        onset = (envelope <= 1e-9) & (np.abs(request) > REQUEST_THRESHOLD)
+        return np.where(onset, np.where(request > 0, 0.0, 0.5), phase)
 
     def leg_offsets(self, phase: np.ndarray, envelope: np.ndarray, drop: np.ndarray | None = None) -> np.ndarray:
         """(N, 12) leg target offsets, LEG_JOINTS order, for gait phases (N,), envelopes (N,) and squat drops (N,),

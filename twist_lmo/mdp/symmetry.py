@@ -33,6 +33,17 @@ def joint_mirror(names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
 _J_PERM, _J_SIGN = joint_mirror(JOINTS)
 _A_PERM, _A_SIGN = joint_mirror(LEG_JOINTS)
 
+
+def action_mirror(num_actions: int) -> tuple[np.ndarray, np.ndarray]:
+    """Permutation and signs mirroring actions: the legs' as their joints; a step request (the action after them,
+    gait.py ``step_request``) changes sign, since the mirrored robot starts its swing with the other leg."""
+    if num_actions == len(LEG_JOINTS):
+        return _A_PERM, _A_SIGN
+    if num_actions == len(LEG_JOINTS) + 1:
+        return np.append(_A_PERM, len(LEG_JOINTS)), np.append(_A_SIGN, -1.0)
+    raise ValueError(f"{num_actions} actions: the mirror knows the {len(LEG_JOINTS)} leg joints and an optional step request")
+
+
 # term → (permutation within the term or None, signs)
 TERM_MIRRORS = {
     "command": (None, [1, -1, -1, 1]),
@@ -43,7 +54,6 @@ TERM_MIRRORS = {
     "projected_gravity": (None, [1, -1, 1]),
     "joint_pos_rel": (_J_PERM, _J_SIGN),
     "joint_vel": (_J_PERM, _J_SIGN),
-    "last_action": (_A_PERM, _A_SIGN),
     "odometry_position_error": (None, [1, -1]),
     "odometry_lin_vel": (None, [1, -1]),
     "odometry_stance_vel": (None, [1, -1]),
@@ -66,9 +76,12 @@ def group_mirror(group: ObsGroup) -> tuple[np.ndarray, np.ndarray]:
     """Index and sign vectors over a whole group (all history frames)."""
     perm, sign, offset = [], [], 0
     for t in group.terms:
-        if t.name not in TERM_MIRRORS:
+        if t.name == "last_action":
+            p, s = action_mirror(t.size)
+        elif t.name in TERM_MIRRORS:
+            p, s = TERM_MIRRORS[t.name]
+        else:
             raise KeyError(f"observation term '{t.name}' has no mirror rule in twist_lmo/mdp/symmetry.py")
-        p, s = TERM_MIRRORS[t.name]
         p = np.arange(t.size) if p is None else np.asarray(p)
         perm.append(offset + p)
         sign.append(np.asarray(s, float))
@@ -85,7 +98,8 @@ class _Mirrors:
         for g in schema.groups:
             p, s = group_mirror(g)
             self.groups[g.name] = (torch.as_tensor(p, device=device), torch.as_tensor(s, dtype=torch.float32, device=device))
-        self.action = (torch.as_tensor(_A_PERM, device=device), torch.as_tensor(_A_SIGN, dtype=torch.float32, device=device))
+        perm, sign = action_mirror(int(schema.meta["num_actions"]))
+        self.action = (torch.as_tensor(perm, device=device), torch.as_tensor(sign, dtype=torch.float32, device=device))
 
 
 def mirror_augment(env, obs: TensorDict | None = None, actions: torch.Tensor | None = None):
