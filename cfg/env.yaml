@@ -88,8 +88,9 @@ env:
       gain_scales: {}
       payloads: {}
       action_delay: {}
-      # com_offset: {scale: 10.0}     # the whole-body CoM over the feet and its velocity, heading frame: off (t71,
-      # com_lin_vel: {scale: 2.0}     #   session 42, docs/teacher.md)
+      # com_offset: {scale: 10.0}     # the whole-body CoM over the feet and its velocity, heading frame. Off: t71 with
+      # com_lin_vel: {scale: 2.0}     #   them fell in 7 of 10 push_force runs (t69 10) and 14 of 140 lmo_basic runs
+      #                               #   (t69 3; session 42, docs/teacher.md)
 
   rewards:                          # weight x term x dt, summed; one line per term
     track_lin_vel_xy_exp: {weight: 2.0, sigma: 0.5}
