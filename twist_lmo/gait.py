@@ -29,9 +29,9 @@ action: the upright squat to 0.62 m falls backward after 1.6 s, the leaning one 
 ``step_request`` (off by default) lets the policy call for the swing while told to stand, with one more action: a
 request above ``REQUEST_THRESHOLD`` drives the envelope toward 1 like a set flag, and one that finds the envelope at
 0 restarts the clock so that the swing begins at once, with the left leg for a positive request and the right for a
-negative one. Why: PPO did not discover foot lift-off on its own (above), and six runs trained under the protocol's
-torso push at rest never learned a quick recovery step (the first one came ~0.5 s after the push; docs/teacher.md,
-sessions 40-41); with the request a recovery step is one output away.
+negative one. Why: PPO did not discover foot lift-off on its own (above), and the seven runs trained under the
+protocol's torso push (t15, t49, t54, t67-t70) never learned a quick recovery step at rest (the first one came ~0.5 s
+after the push; docs/teacher.md, sessions 40-41); with the request a recovery step is one output away.
 
 The prior is a deterministic function of the gait clock and the command stream, like the reference shaping: the
 exported controller runs this same code (deploy.LmoController).
