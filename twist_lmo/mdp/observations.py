@@ -120,7 +120,7 @@ def base_height(s: State) -> np.ndarray:
 def com_offset(s: State) -> np.ndarray:
     """The whole-body CoM minus the feet's midpoint, horizontal, heading frame (m). With ``com_lin_vel``, what tells a
     push (the CoM at 0.22-0.53 m/s within 0.3 s) from the protocol's arm motion (at most 0.21 m/s, t70's traces): the
-    pelvis, which ``base_lin_vel`` measures, reaches 0.33 m/s under the arms alone."""
+    pelvis, which ``base_lin_vel`` measures, reaches 0.36 m/s under the arms alone."""
     return rotate_planar(s.com[:, :2] - s.foot_pos[:, :, :2].mean(axis=1), -s.yaw)
 
 
