@@ -474,3 +474,15 @@ def test_latency_bench_runs_every_policy_kind(exports, kind):
     for key in ("onnx_step", "onnx_session_run", "torchscript_step", "controller_tick"):
         assert r[key]["calls"] >= 10 and r[key]["median_ms"] > 0
     assert "controller_tick" in format_result(r)
+
+
+def test_step_requests_times_a_request_policys_answer_to_a_push_and_refuses_other_runs(exports, capsys):
+    """``python -m twist_lmo.step_requests`` on the tiny step-request run (its requests may or may not pass the
+    threshold: the table is what is checked), and its refusal of a run that makes no requests."""
+    from twist_lmo import step_requests
+
+    assert step_requests.main(["exp_student_step_request", "--robots", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "| push direction (deg) | first request (s) |" in out and out.count("\n| -180 |") == 1 and "of 3 asked for a step" in out
+    assert step_requests.main(["exp_student_history", "--robots", "1"]) == 2
+    assert "trained without env.gait_prior.step_request" in capsys.readouterr().err
