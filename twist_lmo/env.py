@@ -149,11 +149,10 @@ class LmoEnv:
         self.decimation = int(e["decimation"])
         self.dt = float(model.opt.timestep * self.decimation)
         self.max_episode_length = int(round(e["episode_length_s"] / self.dt))
-        self.gait_prior = GaitPrior.from_cfg(cfg)
-        self.num_actions = self.robot.num_legs + int(self.gait_prior.step_request)  # (the request: gait.py)
         self.action_scale = float(e["action_scale"])
         self.action_clip = float(e["action_clip"])
         self.gait_period = float(e["gait_period_s"])
+        self.gait_prior = GaitPrior.from_cfg(cfg)
         self.rng = np.random.default_rng(e["seed"] if seed is None else seed)
         if row_seeds is not None and len(row_seeds) != self.num_envs:
             raise ValueError(f"row_seeds has {len(row_seeds)} seeds for {self.num_envs} envs")
@@ -175,6 +174,7 @@ class LmoEnv:
         r = self.robot
         self.upper_body = UpperBodyStream(cfg, r.default_joint_pos[r.upper_idx], r.joint_range[r.upper_idx], self.num_envs, self.rng)
         self.schema = build_schema(cfg, r)
+        self.num_actions = int(self.schema.meta["num_actions"])  # the legs', and a step request if any (gait.py)
         self.reward_terms = _weighted_terms(e["rewards"], reward_terms.TERMS, "env.rewards")
         self.termination_terms = _weighted_terms(e["terminations"], termination_terms.TERMS, "env.terminations")
         self.event_terms = _enabled_events(e["randomization"])

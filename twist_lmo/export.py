@@ -99,7 +99,7 @@ class DeployGraph(nn.Module):
         self.action_scale = float(e["action_scale"])
         self.action_clip = float(e["action_clip"])
         self.num_legs = len(leg)
-        self.num_actions = self.num_legs + int(GaitPrior.from_cfg(cfg).step_request)  # the step request after the legs'
+        self.num_actions = int(schema.meta["num_actions"])  # the legs', and a step request after them if any (gait.py)
         started = "0 on the first tick after a reset (history refilled with the current frame, recurrent state zeroed), 1 afterwards"
         self.layout = [("started", (1,), started)]
         if self.H:

@@ -1,4 +1,4 @@
-"""When a ``step_request`` policy asks for a step after a torso push at rest: ``python -m twist_lmo.step_requests <expid>``.
+"""When a ``step_request`` policy asks for a step after a torso push at rest: ``python -m twist_lmo.step_requests <run or export>``.
 
 The push_response table times the first touchdown after a push; with ``env.gait_prior.step_request`` a touchdown may
 be the policy's own step or the gait prior's swing on its request, so this runs the one experiment that tells them
@@ -17,21 +17,19 @@ import numpy as np
 
 from twist_lmo.config import ConfigError
 from twist_lmo.env import LmoEnv
-from twist_lmo.eval import evaluation_config
+from twist_lmo.eval import evaluation_config, load_target
 from twist_lmo.gait import REQUEST_THRESHOLD
-from twist_lmo.policy import load_actor
 from twist_lmo.runs import RunError
 
 SETTLE_S, PUSH_S, AFTER_S = 2.0, 0.1, 1.5
 
 
-def push_and_watch(expid: str, force_n: float = 150.0, robots: int = 16, checkpoint: int | None = None) -> list[dict]:
-    """One push per robot (directions evenly spread); per robot: direction, first request, peak envelope, first
-    touchdown (s after the push began, None if none) and fell."""
-    actor = load_actor(expid, checkpoint)
+def push_and_watch(actor, force_n: float = 150.0, robots: int = 16) -> list[dict]:
+    """One push per robot (directions evenly spread) for a policy of ``eval.load_target``; per robot: direction,
+    first request, peak envelope, first touchdown (s after the push began, None if none) and fell."""
     env = LmoEnv(evaluation_config(actor.cfg, robots, SETTLE_S + AFTER_S + 1.0), seed=1000, threads=1)
     if not env.gait_prior.step_request:
-        raise ConfigError(f"run '{expid}' was trained without env.gait_prior.step_request: it makes no step requests")
+        raise ConfigError(f"{actor.run_dir} was trained without env.gait_prior.step_request: it makes no step requests")
     ids, dt = np.arange(robots), env.dt
     obs = env.reset()
     actor.reset(np.ones(robots, bool))
@@ -76,7 +74,7 @@ def format_table(rows: list[dict], force_n: float) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m twist_lmo.step_requests", description=__doc__.splitlines()[0])
-    ap.add_argument("expid")
+    ap.add_argument("target", help="experiment id, run folder, or exported directory")
     ap.add_argument("--checkpoint", type=int, default=None)
     ap.add_argument("--force", type=float, default=150.0, help="torso push, N (default: the protocol's 150)")
     ap.add_argument("--robots", type=int, default=16, help="push directions, one robot each")
@@ -84,10 +82,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.robots < 1 or args.force < 0:
             raise ConfigError("--robots must be >= 1 and --force >= 0")
-        rows = push_and_watch(args.expid, args.force, args.robots, args.checkpoint)
+        actor, _, label = load_target(args.target, args.checkpoint)
+        rows = push_and_watch(actor, args.force, args.robots)
     except (ConfigError, RunError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    print(f"{label}:")
     print(format_table(rows, args.force))
     return 0
 
