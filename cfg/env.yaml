@@ -19,6 +19,8 @@ env:
                                     #   braking: 5 of 70 lmo_basic runs with 3+ extra touchdowns, t37 10 (docs/teacher.md)
     step_request: false             # one more action, with which the policy may call for the swing while told to stand
                                     #   (twist_lmo/gait.py; t72, session 42, docs/teacher.md)
+    committed_step: false           # with step_request: a request that starts the swing holds it for the named leg's
+                                    #   whole step, and the swing ends there (twist_lmo/gait.py; session 43)
     squat:                          # squat posture from the reference height: hip-over-ankle = L cos(a0 + a),
       leg_length: 0.632             #   L, m   (fitted to assets/g1_23dof.xml's kinematics, tests/test_gait.py)
       base_flexion: 0.15            #   a0, rad

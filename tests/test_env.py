@@ -268,6 +268,8 @@ def test_robots_told_to_move_get_the_wrench_moving_share_and_all_are_kicked():
     _, w = first_torso_wrench(kicks + ["env.push.wrench_moving_share=0.5"], 2.0, 8, walking=4)
     force = np.hypot(w[:, 0], w[:, 1])
     assert np.all((force[:4] >= 37.5 - 1e-9) & (force[:4] <= 75 + 1e-9)) and np.all(force[4:] >= 75 - 1e-9)
+    with pytest.raises(ConfigError, match="'env.push.wrench_at_rest_only' .* contradict each other"):
+        LmoEnv(load_config("env", ["env.push.wrench_at_rest_only=true", "env.push.wrench_moving_share=0.5"]), num_envs=2)
 
 
 def test_the_torso_wrench_reaches_full_strength_at_wrench_full_at():

@@ -31,7 +31,7 @@ KINDS = {
     "student_gru": [*STUDENT, *RNN, "train.runner.actor.rnn_type=gru"],
     "student_estimator": [*STUDENT, "train.runner.actor.class_name=twist_lmo.estimator:VelocityEstimatorMLP", "train.runner.actor.estimate_dim=3"],
     "teacher_lstm": [*RNN, "train.runner.actor.rnn_type=lstm", "train.runner.actor.rnn_num_layers=2"],
-    "student_step_request": [*STUDENT, "env.gait_prior.step_request=true"],  # a 13th action (gait.py)
+    "student_step_request": [*STUDENT, "env.gait_prior.step_request=true", "env.gait_prior.committed_step=true"],  # a 13th action (gait.py)
 }
 SHORT_SUITE = """
 name: tiny
@@ -195,7 +195,7 @@ def test_refuses_missing_and_extra_metadata(copy_of):
 def test_refuses_other_format_version_and_inconsistent_sizes(copy_of):
     d = copy_of()
     _edit_meta(d, lambda m: m.update(format_version=99))
-    with pytest.raises(DeployError, match=r"format_version 99 is not one this version reads \(2, 3, 4, 5, 6, 7\)"):
+    with pytest.raises(DeployError, match=r"format_version 99 is not one this version reads \(2, 3, 4, 5, 6, 7, 8\)"):
         load_policy(d)
     d = copy_of()
     _edit_meta(d, lambda m: m["commands"].update(stop_goal="halt"))
@@ -334,13 +334,13 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
     d = exports[kind][0]
     ctl = LmoController.load(d, batch=2)
     tick, asked = [0], []
-    if ctl.gait_prior.step_request:  # the tiny policy never asks for a step: robot 0 asks, standing, every other 25 ticks
+    if ctl.gait_prior.step_request:  # the tiny policy never asks for a step: robot 0 asks, standing, every 25 ticks for one
         graph = ctl.policy._run
 
         def asking(frame, privileged, state):
             targets, action, next_state = graph(frame, privileged, state)
             action = np.array(action)
-            action[0, 12] = -0.9 if tick[0] < 100 and tick[0] // 25 % 2 == 0 else 0.0
+            action[0, 12] = -0.9 if tick[0] < 100 and tick[0] % 25 == 0 else 0.0
             return targets, action, next_state
 
         ctl.policy._run = asking
@@ -388,6 +388,7 @@ def test_controller_builds_the_envs_frame_from_measurements(exports, kind):
     if ctl.gait_prior.step_request:  # robot 0's requests swung its right leg first, from a restarted clock, as the env did
         phase, env0 = np.array(asked).T
         assert env0.max() == 1.0 and np.sum((phase == 0.5) & (env0 > 0) & (env0 < 0.2)) >= 2
+        assert ctl.gait_prior.committed_step and np.sum((env0[:-1] == 1.0) & (env0[1:] == 0.0)) >= 1  # a committed step's end
     # single-robot form: 1-D inputs give 1-D targets
     one = LmoController.load(d)
     s = env.state

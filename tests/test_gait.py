@@ -82,30 +82,64 @@ def test_prior_lifts_the_foot_in_the_model_only_while_moving():
 def test_a_step_request_restarts_the_clock_for_the_leg_it_names_and_drives_the_envelope():
     g = GaitPrior(0.3, 0.2, step_request=True)
     request = np.array([0.9, -0.9, 0.2, 0.9])
-    phase = g.requested_phase(np.full(4, 0.3), np.array([0.0, 0.0, 0.0, 0.5]), request)
+    phase, stepping, over = g.start_steps(np.full(4, 0.3), np.array([0.0, 0.0, 0.0, 0.5]), np.zeros(4), request)
     np.testing.assert_allclose(phase, [0.0, 0.5, 0.3, 0.3])  # left first, right first, too weak, swing already on
+    assert not stepping.any() and not over.any()  # (held requests: nothing is committed)
     at_rest, e = np.tile([0.0, 0.0, 0.0, 0.78], (3, 1)), np.zeros(3)
     for _ in range(10):
         e = g.envelope(e, at_rest, at_rest, SPEC, request[:3])
     np.testing.assert_allclose(e, [1.0, 1.0, 0.0])
 
 
-@pytest.mark.parametrize("sign, lifted", [(1.0, 0), (-1.0, 1)])
-def test_a_step_request_at_rest_swings_the_leg_it_names_in_the_model(sign, lifted):
-    cfg = evaluation_config(load_config("env", ["env.threads=1", "env.gait_prior.step_request=true"]), 2, 5.0)
-    env = LmoEnv(cfg, seed=0, threads=1)
+def _tap(committed: bool, request: np.ndarray, ticks: int = 40) -> tuple[np.ndarray, np.ndarray]:
+    """Envelopes and leg offsets (ticks, N, 12) at rest when each robot asks on the first tick only, or as ``request``
+    (ticks, N) says, on a 0.8 s clock at SPEC's dt (20 ticks a step)."""
+    g = GaitPrior(0.3, 0.2, step_request=True, committed_step=committed)
+    n = request.shape[1]
+    at_rest, phase, e, stepping = np.tile([0.0, 0.0, 0.0, 0.78], (n, 1)), np.full(n, 0.3), np.zeros(n), np.zeros(n)
+    envelopes, offsets = [], []
+    for k in range(ticks):
+        phase, stepping, over = g.start_steps(phase, e, stepping, request[k])
+        e = g.envelope(e, at_rest, at_rest, SPEC, request[k], stepping, over)
+        envelopes.append(e)
+        offsets.append(g.leg_offsets(phase, e))
+        phase = np.mod(phase + SPEC.dt / 0.8, 1.0)
+    return np.array(envelopes), np.array(offsets)
+
+
+def test_a_committed_request_makes_one_whole_step_of_the_leg_it_names():
+    tap = np.zeros((40, 3))
+    tap[0] = [0.9, -0.9, 0.9]  # one tick of asking: left, right; robot 2 holds its request (below)
+    tap[:, 2] = 0.9
+    e, off = _tap(True, tap)
+    left, right = np.abs(off[:, :, :6]).max(axis=2), np.abs(off[:, :, 6:]).max(axis=2)
+    assert e[:20, :2].min() > 0 and e[10:20, :2].min() == 1.0  # driven through the step after a single tick
+    assert (e[20:, :2] == 0.0).all()  # over where the named leg's half of the clock ends (phase 0.5 or 1)
+    assert left[:, 0].max() > 0.5 and right[:, 0].max() < 1e-9  # the left leg swung, the right never began
+    assert right[:, 1].max() > 0.5 and left[:, 1].max() < 1e-9
+    assert (e[10:, 2] == 1.0).all() and right[:, 2].max() > 0.5  # a held request goes on into the other leg's step
+    held, _ = _tap(False, tap)  # without the commitment one tick of asking is a blip of the envelope
+    assert held[:, 0].max() == pytest.approx(0.1) and (held[2:, 0] == 0.0).all()
+
+
+@pytest.mark.parametrize("sign, lifted, committed", [(1.0, 0, False), (-1.0, 1, False), (-1.0, 1, True)])
+def test_a_step_request_at_rest_swings_the_leg_it_names_in_the_model(sign, lifted, committed):
+    overrides = ["env.threads=1", "env.gait_prior.step_request=true", f"env.gait_prior.committed_step={str(committed).lower()}"]
+    env = LmoEnv(evaluation_config(load_config("env", overrides), 2, 5.0), seed=0, threads=1)
     assert env.num_actions == 13 and env.schema["policy"].terms[-1].size == 13  # last_action carries the request
     env.reset()
     env.commands.set_external(np.arange(2), np.array([[0, 0, 0, 0.78]] * 2, float))
     a = np.zeros((2, 13))
-    a[0, 12] = sign  # robot 0 asks for a step, robot 1 does not
     heights = []
-    for _ in range(20):  # half a gait period: the named leg's swing
+    for k in range(20):  # half a gait period: the named leg's swing
+        a[0, 12] = sign if k == 0 or not committed else 0.0  # robot 0 asks (committed: on the first tick only)
         env.step(a)
         heights.append(env.state.foot_pos[:, :, 2].copy())
     h = np.array(heights)  # (steps, robot, foot)
-    assert h[:, 0, lifted].max() > 0.02 and h[:, 0, 1 - lifted].max() < 0.01  # (2.4 cm with zero actions)
+    assert h[:, 0, lifted].max() > 0.02 and h[:, 0, 1 - lifted].max() < 0.01  # (2.0 cm with zero actions)
     assert h[:, 1].max() < 0.01  # no request: both feet stay down
+    env.step(np.zeros((2, 13)))  # the step is over: committed, the swing ends there; held, it fades into the other leg's
+    assert env.gait_envelope[0] == pytest.approx(0.0 if committed else 0.9)
 
 
 def test_bad_prior_config_names_the_key():
@@ -124,6 +158,10 @@ def test_bad_prior_config_names_the_key():
     cfg = load_config("env", ["env.gait_prior.step_request=true", "env.gait_prior.amplitude=0"])
     with pytest.raises(ConfigError, match="'env.gait_prior.step_request' needs a swing"):
         GaitPrior.from_cfg(cfg)
+    with pytest.raises(ConfigError, match="'env.gait_prior.committed_step' needs env.gait_prior.step_request"):
+        GaitPrior.from_cfg(load_config("env", ["env.gait_prior.committed_step=true"]))
+    with pytest.raises(ConfigError, match="'env.gait_prior.committed_step' must be true or false"):
+        GaitPrior.from_cfg(load_config("env", ["env.gait_prior.step_request=true", "env.gait_prior.committed_step=1"]))
     cfg = load_config("env")
     cfg["env"]["gait_prior"]["squat"]["leg_length"] = 0.05
     with pytest.raises(ConfigError, match="env.gait_prior.squat.leg_length"):

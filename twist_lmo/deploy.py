@@ -37,9 +37,9 @@ from twist_lmo.commands import CommandSpec, advance_heading_goal, advance_positi
 from twist_lmo.gait import GaitPrior, reference_at_rest
 from twist_lmo.mdp.observations import TERMS as OBSERVATION_TERMS
 
-FORMAT_VERSION = 7  # 2: control.gait_prior; 3: commands.goal_leash, the squat posture in control.gait_prior; 4: control.odometry_stance;
-# 5: commands.stop_goal; 6: control.gait_prior.fade; 7: control.gait_prior.step_request
-READABLE_VERSIONS = (2, 3, 4, 5, 6, 7)  # a version-2 export has no heading goal and no squat posture, and runs as trained
+FORMAT_VERSION = 8  # 2: control.gait_prior; 3: commands.goal_leash, the squat posture in control.gait_prior; 4: control.odometry_stance;
+# 5: commands.stop_goal; 6: control.gait_prior.fade; 7: control.gait_prior.step_request; 8: control.gait_prior.committed_step
+READABLE_VERSIONS = (2, 3, 4, 5, 6, 7, 8)  # a version-2 export has no heading goal and no squat posture, and runs as trained
 BACKENDS = {"onnx": "policy.onnx", "torchscript": "policy.pt"}
 BACKEND_ALIASES = {"jit": "torchscript", "pt": "torchscript", "ort": "onnx"}
 
@@ -480,6 +480,7 @@ class LmoController:
         self.odometry_window = odometry.WindowVelocity(self.batch, odometry.stance_window_steps(self.gait_period, self.dt), self.dt)
         self.phase = np.zeros(self.batch)
         self.envelope = np.zeros(self.batch)
+        self.stepping = np.zeros(self.batch)  # a committed requested step's leg (gait.py)
         self.last_action = np.zeros((self.batch, step.num_actions))
         self.first = np.ones(self.batch, bool)
         self.frame = np.zeros((self.batch, step.frame_size))
@@ -508,6 +509,7 @@ class LmoController:
         self.reference_command[m] = [0.0, 0.0, 0.0, self.spec.stand_height]
         self.phase[m] = 0.0
         self.envelope[m] = 0.0
+        self.stepping[m] = 0.0
         self.last_action[m] = 0.0
         self.first[m] = True
         self.state[m] = 0.0
@@ -589,9 +591,10 @@ class LmoController:
         targets, action, self.state = self.policy(self.frame, self.state, priv)
         self.last_action = action.astype(np.float64)
         request = self.last_action[:, len(self.default_leg)] if self.gait_prior.step_request else None
+        step_over = None
         if request is not None:  # (as the env: the phase restarts before the envelope moves)
-            self.phase = self.gait_prior.requested_phase(self.phase, self.envelope, request)
-        self.envelope = self.gait_prior.envelope(self.envelope, u, self.reference, self.spec, request)
+            self.phase, self.stepping, step_over = self.gait_prior.start_steps(self.phase, self.envelope, self.stepping, request)
+        self.envelope = self.gait_prior.envelope(self.envelope, u, self.reference, self.spec, request, self.stepping, step_over)
         if self.gait_prior.active:
             prior = self.gait_prior.leg_offsets(self.phase, self.envelope, self.spec.stand_height - self.reference[:, 3])
             targets = control_targets(self.last_action[:, : len(self.default_leg)], prior, self.default_leg,

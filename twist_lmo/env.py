@@ -188,6 +188,9 @@ class LmoEnv:
             raise ConfigError(f"config key 'env.push.wrench_full_at' must lie in (0, 1], got {self._push['wrench_full_at']}")
         if not 0.0 <= self._push["wrench_moving_share"] <= 1.0:
             raise ConfigError(f"config key 'env.push.wrench_moving_share' must lie in [0, 1], got {self._push['wrench_moving_share']}")
+        if p.get("wrench_at_rest_only") and float(p.get("wrench_moving_share", 1.0)) not in (0.0, 1.0):
+            raise ConfigError(f"config keys 'env.push.wrench_at_rest_only' (true: share 0) and 'env.push.wrench_moving_share' "
+                              f"({p['wrench_moving_share']}) contradict each other: set one of them")
         soft = float(e["soft_joint_limit"])
         mid, half = r.joint_range.mean(1), (r.joint_range[:, 1] - r.joint_range[:, 0]) / 2
         self._soft_limits = np.stack([mid - soft * half, mid + soft * half], 1)
@@ -218,6 +221,7 @@ class LmoEnv:
         self.prev_foot_rel = np.zeros((n, 2, 3))
         self.gait_phase = np.zeros(n)
         self.gait_envelope = np.zeros(n)
+        self.gait_stepping = np.zeros(n)  # the leg of a committed requested step (+1 left, -1 right, 0 none; gait.py)
         self.episode_length_buf = np.zeros(n, np.int64)
         self.feet_air_time = np.zeros((n, 2))
         self.prev_contact = np.ones((n, 2), bool)
@@ -311,6 +315,7 @@ class LmoEnv:
         self.position_goal[ids] = qpos[:, 0:2]
         self.gait_phase[ids] = 0.0
         self.gait_envelope[ids] = 0.0
+        self.gait_stepping[ids] = 0.0
         self.episode_length_buf[ids] = 0
         self.actions[ids] = 0.0
         self.prev_actions[ids] = 0.0
@@ -376,9 +381,12 @@ class LmoEnv:
         # the prior follows the command the policy observed (an external command set since then takes effect next step)
         observed = self.state
         legs, request = applied[:, : r.num_legs], applied[:, r.num_legs] if self.gait_prior.step_request else None
+        step_over = None
         if request is not None:
-            self.gait_phase = self.gait_prior.requested_phase(self.gait_phase, self.gait_envelope, request)
-        self.gait_envelope = self.gait_prior.envelope(self.gait_envelope, observed.command, observed.reference, self.command_spec, request)
+            self.gait_phase, self.gait_stepping, step_over = self.gait_prior.start_steps(
+                self.gait_phase, self.gait_envelope, self.gait_stepping, request)
+        self.gait_envelope = self.gait_prior.envelope(self.gait_envelope, observed.command, observed.reference, self.command_spec,
+                                                      request, self.gait_stepping, step_over)
         drop = self.command_spec.stand_height - observed.reference[:, 3]
         prior = self.gait_prior.leg_offsets(self.gait_phase, self.gait_envelope, drop)
         ctrl[:, r.actuator_ids[r.leg_idx]] = control_targets(

@@ -33,6 +33,13 @@ negative one. Why: PPO did not discover foot lift-off on its own (above), and th
 protocol's torso push (t15, t49, t54, t67-t70) never learned a quick recovery step at rest (the first one came ~0.5 s
 after the push; docs/teacher.md, sessions 40-41); with the request a recovery step is one output away.
 
+``committed_step`` (off by default, with ``step_request``) makes such a request one whole step: the swing it starts
+is driven until the named leg's half of the clock is over, and then, unless a flag or a request still holds it, the
+envelope drops to 0 there, where both legs' offsets are 0, so the other leg does not begin a swing. Why: t72 kept its
+request's exploration noise wide (std 0.47 at the end) and its mean rarely past 0.5 (6 of 16 pushes, envelope <= 0.6):
+with held requests a noisy ask is a blip that costs little and a meant one a partial swing; committed, a noisy ask
+costs a whole step at rest and a meant one always lands one (docs/teacher.md, session 43).
+
 The prior is a deterministic function of the gait clock and the command stream, like the reference shaping: the
 exported controller runs this same code (deploy.LmoController).
 """
@@ -64,6 +71,7 @@ class GaitPrior:
     base_flexion: float = 0.0  # rad, a0 of the default pose
     fade: str = "at_rest"  # FADES: the envelope reaches 0 as the reference comes to rest, or starts falling then
     step_request: bool = False  # one more action: the policy may call for the swing at rest (see above)
+    committed_step: bool = False  # a request that starts the swing holds it for the named leg's whole step (see above)
 
     @classmethod
     def from_cfg(cls, cfg: dict) -> "GaitPrior":
@@ -91,7 +99,12 @@ class GaitPrior:
             raise ConfigError(f"config key 'env.gait_prior.step_request' must be true or false, got {request!r}")
         if request and amp <= 0:
             raise ConfigError("config key 'env.gait_prior.step_request' needs a swing: env.gait_prior.amplitude is 0")
-        return cls(float(amp), float(ramp), float(length), float(a0), fade, request)
+        committed = c.get("committed_step", False)  # runs saved before session 43 had none
+        if not isinstance(committed, bool):
+            raise ConfigError(f"config key 'env.gait_prior.committed_step' must be true or false, got {committed!r}")
+        if committed and not request:
+            raise ConfigError("config key 'env.gait_prior.committed_step' needs env.gait_prior.step_request: true")
+        return cls(float(amp), float(ramp), float(length), float(a0), fade, request, committed)
 
     @classmethod
     def from_dict(cls, d: dict) -> "GaitPrior":
@@ -99,14 +112,17 @@ class GaitPrior:
         fade = d.get("fade", "at_rest")  # exports before format 6 faded out once at rest
         if fade not in FADES:
             raise ValueError(f"control.gait_prior.fade {fade!r} is not one of {list(FADES)}")
-        request = d.get("step_request", False)  # exports before format 7 had none
-        if not isinstance(request, bool):
-            raise ValueError(f"control.gait_prior.step_request must be true or false, got {request!r}")
-        return cls(float(d["amplitude"]), float(d["ramp_s"]), float(d.get("leg_length", 0.0)), float(d.get("base_flexion", 0.0)), fade, request)
+        request, committed = d.get("step_request", False), d.get("committed_step", False)  # exports before formats 7, 8 had none
+        for key, value in (("step_request", request), ("committed_step", committed)):
+            if not isinstance(value, bool):
+                raise ValueError(f"control.gait_prior.{key} must be true or false, got {value!r}")
+        return cls(float(d["amplitude"]), float(d["ramp_s"]), float(d.get("leg_length", 0.0)), float(d.get("base_flexion", 0.0)),
+                   fade, request, committed)
 
     def to_dict(self) -> dict:
         return {"amplitude": self.amplitude, "ramp_s": self.ramp_s, "leg_length": self.leg_length,
-                "base_flexion": self.base_flexion, "fade": self.fade, "step_request": self.step_request, "pattern": SWING_PATTERN.tolist(), "squat_pattern": SQUAT_PATTERN.tolist(),
+                "base_flexion": self.base_flexion, "fade": self.fade, "step_request": self.step_request,
+                "committed_step": self.committed_step, "pattern": SWING_PATTERN.tolist(), "squat_pattern": SQUAT_PATTERN.tolist(),
                 "rule": "offset = envelope * amplitude * max(+-sin(2 pi phase), 0) * pattern (left +, right -) "
                         "+ squat_flexion(drop) * squat_pattern; squat_flexion = arccos(cos(base_flexion) - drop / leg_length) "
                         "- base_flexion, drop = max(stand height - reference height, 0); envelope moves at most dt / ramp_s "
@@ -114,7 +130,10 @@ class GaitPrior:
                         "velocity is at rest) or toward min(1, time_to_rest / ramp_s) (fade braking: time_to_rest = "
                         "max |reference velocity| / max_accel over x, y, yaw). step_request: the action after the legs' is a request; "
                         "above 0.5 in magnitude it drives the envelope toward 1 as a set flag does, and where the envelope "
-                        "is 0 it first sets the phase to 0 (positive: left leg first) or 0.5 (negative: right leg first)"}
+                        "is 0 it first sets the phase to 0 (positive: left leg first) or 0.5 (negative: right leg first). committed_step: "
+                        "a request that sets the phase also drives the envelope toward 1 until the phase leaves the named "
+                        "leg's half ([0, 0.5) left, [0.5, 1) right); on that tick, with no flag set and no request above 0.5, "
+                        "the envelope is 0"}
 
     @property
     def active(self) -> bool:
@@ -128,24 +147,38 @@ class GaitPrior:
         return np.arccos(np.maximum(c, -1.0)) - self.base_flexion
 
     def envelope(self, envelope: np.ndarray, u: np.ndarray, reference: np.ndarray, spec: CommandSpec,
-                 request: np.ndarray | None = None) -> np.ndarray:
+                 request: np.ndarray | None = None, stepping: np.ndarray | None = None,
+                 step_over: np.ndarray | None = None) -> np.ndarray:
         """One control step of the envelopes (N,) toward their drive for commands u (N,4), shaped references (N,4)
-        and the policy's step requests (N,) if any, at most dt / ramp_s per step (module docstring: ``fade``)."""
+        and the policy's step requests (N,) if any, at most dt / ramp_s per step (module docstring: ``fade``); with
+        ``committed_step``, the robots' committed steps (``stepping``, from ``start_steps``) drive it too, and where
+        one is over with nothing else driving (``step_over``) it is 0."""
         if self.fade == "at_rest":
             drive = is_moving(u, reference).astype(float)
         else:
             drive = np.where(flag_set(u), 1.0, np.minimum(time_to_rest(reference, spec) / self.ramp_s, 1.0))
         if request is not None:
             drive = np.maximum(drive, np.abs(request) > REQUEST_THRESHOLD)
+        if stepping is not None:
+            drive = np.maximum(drive, stepping != 0)
         step = spec.dt / self.ramp_s
-        return envelope + np.minimum(np.maximum(drive - envelope, -step), step)  # stays in [0, 1]
+        moved = envelope + np.minimum(np.maximum(drive - envelope, -step), step)  # stays in [0, 1]
+        return moved if step_over is None else np.where(step_over & (drive <= 0), 0.0, moved)
 
-    @staticmethod
-    def requested_phase(phase: np.ndarray, envelope: np.ndarray, request: np.ndarray) -> np.ndarray:
+    def start_steps(self, phase: np.ndarray, envelope: np.ndarray, stepping: np.ndarray,
+                    request: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The gait phases (N,) after the policy's step requests (N,): a request that finds the swing off (envelope 0)
-        restarts the clock where the leg it names begins its swing (left: 0, right: 0.5); others leave it running."""
+        restarts the clock where the leg it names begins its swing (left: 0, right: 0.5); others leave it running.
+        With ``committed_step`` also the robots' committed steps (N,: +1 left, -1 right, 0 none), a request's from
+        its restart until the phase leaves the named leg's half, and where one ended on this tick (N, bool)."""
         onset = (envelope <= 1e-9) & (np.abs(request) > REQUEST_THRESHOLD)
-        return np.where(onset, np.where(request > 0, 0.0, 0.5), phase)
+        phase = np.where(onset, np.where(request > 0, 0.0, 0.5), phase)
+        if not self.committed_step:
+            return phase, stepping, np.zeros(len(phase), bool)
+        right_half = np.mod(phase + 1e-6, 1.0) >= 0.5  # (the clock sums dt / period: 0.5 and 1 may come out a hair short)
+        over = ((stepping > 0) & right_half) | ((stepping < 0) & ~right_half)
+        stepping = np.where(onset, np.sign(request), np.where(over, 0.0, stepping))
+        return phase, stepping, over & ~onset
 
     def leg_offsets(self, phase: np.ndarray, envelope: np.ndarray, drop: np.ndarray | None = None) -> np.ndarray:
         """(N, 12) leg target offsets, LEG_JOINTS order, for gait phases (N,), envelopes (N,) and squat drops (N,),
