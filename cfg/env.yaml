@@ -18,7 +18,9 @@ env:
                                     #   session 22: t37 made 81 of its 104 touchdowns at rest within 0.4 s of it). t38 with
                                     #   braking: 5 of 70 lmo_basic runs with 3+ extra touchdowns, t37 10 (docs/teacher.md)
     step_request: false             # one more action, with which the policy may call for the swing while told to stand
-                                    #   (twist_lmo/gait.py; t72, session 42, docs/teacher.md)
+                                    #   (twist_lmo/gait.py). Off: on the default's push schedule, with the CoM terms and
+                                    #   push_recovery_s 1, t73 fell in 4 of 10 push_force runs and its replicate t74 in 7
+                                    #   (t66 6); neither asks in more than 5 of 16 pushes (sessions 42-43, docs/teacher.md)
     committed_step: false           # with step_request: a request that starts the swing holds it for the named leg's
                                     #   whole step, and the swing ends there (twist_lmo/gait.py; session 43)
     squat:                          # squat posture from the reference height: hip-over-ankle = L cos(a0 + a),
