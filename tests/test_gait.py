@@ -99,8 +99,7 @@ def _tap(committed: bool, request: np.ndarray, ticks: int = 40) -> tuple[np.ndar
     at_rest, phase, e, stepping = np.tile([0.0, 0.0, 0.0, 0.78], (n, 1)), np.full(n, 0.3), np.zeros(n), np.zeros(n)
     envelopes, offsets = [], []
     for k in range(ticks):
-        phase, stepping, over = g.start_steps(phase, e, stepping, request[k])
-        e = g.envelope(e, at_rest, at_rest, SPEC, request[k], stepping, over)
+        phase, e, stepping = g.advance(phase, e, stepping, at_rest, at_rest, SPEC, request[k])
         envelopes.append(e)
         offsets.append(g.leg_offsets(phase, e))
         phase = np.mod(phase + SPEC.dt / 0.8, 1.0)

@@ -591,10 +591,8 @@ class LmoController:
         targets, action, self.state = self.policy(self.frame, self.state, priv)
         self.last_action = action.astype(np.float64)
         request = self.last_action[:, len(self.default_leg)] if self.gait_prior.step_request else None
-        step_over = None
-        if request is not None:  # (as the env: the phase restarts before the envelope moves)
-            self.phase, self.stepping, step_over = self.gait_prior.start_steps(self.phase, self.envelope, self.stepping, request)
-        self.envelope = self.gait_prior.envelope(self.envelope, u, self.reference, self.spec, request, self.stepping, step_over)
+        self.phase, self.envelope, self.stepping = self.gait_prior.advance(  # (as the env)
+            self.phase, self.envelope, self.stepping, u, self.reference, self.spec, request)
         if self.gait_prior.active:
             prior = self.gait_prior.leg_offsets(self.phase, self.envelope, self.spec.stand_height - self.reference[:, 3])
             targets = control_targets(self.last_action[:, : len(self.default_leg)], prior, self.default_leg,

@@ -381,12 +381,8 @@ class LmoEnv:
         # the prior follows the command the policy observed (an external command set since then takes effect next step)
         observed = self.state
         legs, request = applied[:, : r.num_legs], applied[:, r.num_legs] if self.gait_prior.step_request else None
-        step_over = None
-        if request is not None:
-            self.gait_phase, self.gait_stepping, step_over = self.gait_prior.start_steps(
-                self.gait_phase, self.gait_envelope, self.gait_stepping, request)
-        self.gait_envelope = self.gait_prior.envelope(self.gait_envelope, observed.command, observed.reference, self.command_spec,
-                                                      request, self.gait_stepping, step_over)
+        self.gait_phase, self.gait_envelope, self.gait_stepping = self.gait_prior.advance(
+            self.gait_phase, self.gait_envelope, self.gait_stepping, observed.command, observed.reference, self.command_spec, request)
         drop = self.command_spec.stand_height - observed.reference[:, 3]
         prior = self.gait_prior.leg_offsets(self.gait_phase, self.gait_envelope, drop)
         ctrl[:, r.actuator_ids[r.leg_idx]] = control_targets(

@@ -180,6 +180,16 @@ class GaitPrior:
         stepping = np.where(onset, np.sign(request), np.where(over, 0.0, stepping))
         return phase, stepping, over & ~onset
 
+    def advance(self, phase: np.ndarray, envelope: np.ndarray, stepping: np.ndarray, u: np.ndarray, reference: np.ndarray,
+                spec: CommandSpec, request: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One control step of the prior's state: phases, envelopes and committed steps (each (N,)) under commands u
+        (N,4), shaped references (N,4) and the policy's step requests (N,) if any; the clock restarts (``start_steps``)
+        before the envelope moves. The env and deploy.LmoController both step the prior with this."""
+        step_over = None
+        if request is not None:
+            phase, stepping, step_over = self.start_steps(phase, envelope, stepping, request)
+        return phase, self.envelope(envelope, u, reference, spec, request, stepping, step_over), stepping
+
     def leg_offsets(self, phase: np.ndarray, envelope: np.ndarray, drop: np.ndarray | None = None) -> np.ndarray:
         """(N, 12) leg target offsets, LEG_JOINTS order, for gait phases (N,), envelopes (N,) and squat drops (N,),
         the reference height's distance below the stand height."""
