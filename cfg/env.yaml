@@ -190,6 +190,9 @@ env:
                                     #   ~31, not ~49) fell in 10 of 10 push_force runs (docs/teacher.md, session 41)
     wrench_moving_share: 1.0        # share of the wrench for robots told to move (wrench_at_rest_only: 0). t70 at 0.5
                                     #   fell in 9 of 10 push_force runs and walked forward 17 % slow (session 41)
+    wrench_replaces_kick: false     # a robot the torso wrench reaches gets no velocity kick on that push (with
+                                    #   wrench_at_rest_only: the wrench at rest, the kick while moving). Off, t67-t69 met
+                                    #   both at once at rest, beyond the protocol's push (docs/teacher.md, session 44)
 
   randomization:                    # applied per env at reset; each switchable
     friction: {enabled: true, range: [0.4, 1.25]}

@@ -272,6 +272,27 @@ def test_robots_told_to_move_get_the_wrench_moving_share_and_all_are_kicked():
         LmoEnv(load_config("env", ["env.push.wrench_at_rest_only=true", "env.push.wrench_moving_share=0.5"]), num_envs=2)
 
 
+def test_with_wrench_replaces_kick_only_the_robots_the_wrench_misses_are_kicked():
+    """wrench_at_rest_only + wrench_replaces_kick: the standing robots get the torso force and no kick, the walking
+    ones the kick and no force; without it the standing robots get both."""
+    over = ["env.push.max_velocity=0.5", "env.push.wrench_at_rest_only=true"]
+    for replaces in (True, False):
+        env = LmoEnv(load_config("env", PUSH_EVERY_STEP + over + [f"env.push.wrench_replaces_kick={str(replaces).lower()}"]),
+                     num_envs=8)
+        env.set_curriculum_level(2.0)
+        stand = env.command_spec.stand_height
+        env.commands.set_external(np.arange(8), np.array([[1.0, 0, 0, stand]] * 4 + [[0.0, 0, 0, stand]] * 4))
+        env.push_timer[:] = 0.0
+        before = env._qvel[:, :2].copy()
+        env._apply_pushes()
+        kick = np.abs(env._qvel[:, :2] - before).max(axis=1)
+        force = np.hypot(env.push_wrench[:, 0], env.push_wrench[:, 1])
+        assert np.all(kick[:4] > 0) and not force[:4].any() and np.all(force[4:] >= 75 - 1e-9)
+        assert np.all(kick[4:] == 0) if replaces else np.all(kick[4:] > 0)
+    with pytest.raises(ConfigError, match="'env.push.wrench_replaces_kick' must be true or false"):
+        LmoEnv(load_config("env", ["env.push.wrench_replaces_kick=1"]), num_envs=2)
+
+
 def test_the_torso_wrench_reaches_full_strength_at_wrench_full_at():
     over = ["env.push.max_velocity=0", "env.push.torque_nm=0"]
     forces = {}

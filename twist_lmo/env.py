@@ -183,7 +183,10 @@ class LmoEnv:
         self._push = {**p, "force_n": float(p.get("force_n", 0.0)), "torque_nm": float(p.get("torque_nm", 0.0)),
                       "duration_s": float(p.get("duration_s", 0.1)), "wrench_full_at": float(p.get("wrench_full_at", 1.0)),
                       # the share of the wrench robots told to move get; wrench_at_rest_only is share 0
-                      "wrench_moving_share": 0.0 if p.get("wrench_at_rest_only") else float(p.get("wrench_moving_share", 1.0))}
+                      "wrench_moving_share": 0.0 if p.get("wrench_at_rest_only") else float(p.get("wrench_moving_share", 1.0)),
+                      "wrench_replaces_kick": p.get("wrench_replaces_kick", False)}  # runs before session 44 had none
+        if not isinstance(self._push["wrench_replaces_kick"], bool):
+            raise ConfigError(f"config key 'env.push.wrench_replaces_kick' must be true or false, got {self._push['wrench_replaces_kick']!r}")
         if not 0.0 < self._push["wrench_full_at"] <= 1.0:
             raise ConfigError(f"config key 'env.push.wrench_full_at' must lie in (0, 1], got {self._push['wrench_full_at']}")
         if not 0.0 <= self._push["wrench_moving_share"] <= 1.0:
@@ -450,7 +453,9 @@ class LmoEnv:
         push more often than the default (docs/teacher.md, session 40). The wrench reaches full strength once the
         disturbance level reaches wrench_full_at (1: with the rest of the disturbance), rising in proportion before;
         robots told to move get wrench_moving_share of it (wrench_at_rest_only: none). Neither helped: t69 and t70
-        fell under the protocol's push in 10 and 9 of 10 runs (session 41)."""
+        fell under the protocol's push in 10 and 9 of 10 runs (session 41). With wrench_replaces_kick a robot the
+        wrench reaches gets no kick on that push: else a robot at rest under t67's schedule met a kick of up to
+        max_velocity per axis and the torso force at once, a push beyond the protocol's."""
         p = self._push
         if not p["enabled"]:
             return
@@ -460,15 +465,19 @@ class LmoEnv:
         if len(due) == 0:
             return
         k, rng, level = len(due), self.rng, self.disturbance * self.disturbed[due]
-        if p["max_velocity"] * self.disturbance > 0:
-            v = p["max_velocity"] * level[:, None]
-            qvel = self._qvel[due]
-            qvel[:, :2] += rng.uniform(-v, v, (k, 2))
-            self._qvel[due] = qvel
-        if p["force_n"] > 0 or p["torque_nm"] > 0:
+        wrenched = p["force_n"] > 0 or p["torque_nm"] > 0
+        if wrenched:
             held = min(self.disturbance / p["wrench_full_at"], 1.0) * self.disturbed[due]
             if p["wrench_moving_share"] < 1.0:
                 held = held * np.where(is_moving(self.commands.u[due], self.reference[due]), p["wrench_moving_share"], 1.0)
+        if p["max_velocity"] * self.disturbance > 0:
+            v = p["max_velocity"] * level[:, None]
+            if wrenched and p["wrench_replaces_kick"]:
+                v = v * (held <= 0)[:, None]
+            qvel = self._qvel[due]
+            qvel[:, :2] += rng.uniform(-v, v, (k, 2))
+            self._qvel[due] = qvel
+        if wrenched:
             f = p["force_n"] * held * rng.uniform(0.5, 1.0, k)
             ang = rng.uniform(-np.pi, np.pi, k)
             wrench = np.zeros((k, 6))
