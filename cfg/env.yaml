@@ -179,6 +179,9 @@ env:
     enabled: true
     interval_s: [4.0, 8.0]
     max_velocity: 0.5               # m/s added to the base, uniform per axis (at disturbance level 1)
+    max_angular_velocity: 0.0       # rad/s added to the kick's pelvis roll and pitch rates, uniform per axis (level 1).
+                                    #   The protocol's torso force spins the pelvis at 1.28 rad/s at the median, the
+                                    #   same force on the pelvis 0.81 (t73; docs/teacher.md, session 44)
     force_n: 0.0                    # and/or a torso force |F| = U(0.5, 1) x force_n, random horizontal direction,
     torque_nm: 0.0                  #   with a yaw torque U(-1, 1) x torque_nm, held duration_s (the shape of
     duration_s: 0.1                 #   wbvla_table3's pushes: 150 N, 30 N m, 0.1 s)

@@ -293,6 +293,22 @@ def test_with_wrench_replaces_kick_only_the_robots_the_wrench_misses_are_kicked(
         LmoEnv(load_config("env", ["env.push.wrench_replaces_kick=1"]), num_envs=2)
 
 
+def test_an_angular_kick_adds_bounded_roll_and_pitch_rates_where_the_velocity_kick_lands():
+    over = ["env.push.max_velocity=0.5", "env.push.force_n=0", "env.push.max_angular_velocity=0.8"]
+    env = LmoEnv(load_config("env", PUSH_EVERY_STEP + over), num_envs=16)
+    env.set_curriculum_level(1.5)  # disturbance 0.5: rates up to 0.4 rad/s
+    env.push_timer[:] = 0.0
+    before = env._qvel.copy()
+    env._apply_pushes()
+    spin = env._qvel[:, 3:6] - before[:, 3:6]
+    assert np.all(np.abs(spin[:, :2]) <= 0.4 + 1e-12) and np.abs(spin[:, :2]).max() > 0.1 and not spin[:, 2].any()
+    assert np.array_equal(env._qvel[:, 6:], before[:, 6:])  # the joints' own velocities are left as they were
+    with pytest.raises(ConfigError, match="'env.push.max_angular_velocity' must be >= 0"):
+        LmoEnv(load_config("env", ["env.push.max_angular_velocity=-1"]), num_envs=2)
+    with pytest.raises(ConfigError, match="rides on the velocity kick"):
+        LmoEnv(load_config("env", ["env.push.max_angular_velocity=0.5", "env.push.max_velocity=0"]), num_envs=2)
+
+
 def test_the_torso_wrench_reaches_full_strength_at_wrench_full_at():
     over = ["env.push.max_velocity=0", "env.push.torque_nm=0"]
     forces = {}

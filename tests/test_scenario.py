@@ -7,10 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
+import pytest
+
 from twist_lmo.config import load_config
-from twist_lmo.env import command_spec
+from twist_lmo.env import LmoEnv, command_spec
+from twist_lmo.eval import push_rows
 from twist_lmo.scenario import RobotSample, ScenarioPlayer, extra_touchdowns
-from twist_lmo.suite import load_suite, require_distinct_names
+from twist_lmo.suite import SuiteError, load_suite, require_distinct_names
 
 TWO_STOPS = """
 name: two_stops
@@ -163,3 +166,29 @@ def test_every_shipped_suite_loads_with_distinct_names():
     suites = [load_suite(p, spec) for p in paths]
     require_distinct_names(suites)  # (each suite's own scenario names are checked by load_suite)
     assert all(suite.scenarios for suite in suites)
+
+
+def test_a_push_lands_on_its_scenarios_body_and_a_bad_push_is_refused(tmp_path):
+    """push_site.yaml: the same pushes (one seed, one player) on the torso and on the pelvis; the eval routes each
+    row's wrench to its scenario's body and zeroes the other's."""
+    spec = command_spec(load_config("env"))
+    torso, pelvis = load_suite("cfg/suites/push_site.yaml", spec).scenarios
+    players = [ScenarioPlayer(sc, spec, np.zeros(2), 0.0, seed=3) for sc in (torso, pelvis)]
+    for _ in range(int(3.0 / spec.dt) + 2):  # to the first push, 3 s in
+        wrench = np.stack([p.command().wrench for p in players])
+        for p in players:
+            p.observe(RobotSample(np.zeros(2), 0.0, 0.0, 0.0, spec.stand_height, np.zeros(2), np.zeros(3), 0, False))
+    assert np.hypot(*wrench[0, :2]) >= 75 and np.array_equal(wrench[0], wrench[1])
+    env = LmoEnv(load_config("env", ["env.threads=1"]), num_envs=2)
+    r, xfrc = env.robot, env.batch.bind("xfrc_applied")
+    for body, rows in push_rows(env, [torso, pelvis]).items():
+        env.set_wrench(np.arange(2), body, wrench * rows[:, None])
+    assert np.array_equal(xfrc[0, r.torso_body_id], wrench[0]) and not xfrc[0, r.pelvis_body_id].any()
+    assert np.array_equal(xfrc[1, r.pelvis_body_id], wrench[1]) and not xfrc[1, r.torso_body_id].any()
+    assert set(push_rows(env, [torso])) == {r.torso_body_id}  # no pelvis row: its wrench is never written
+    for pushes, message in (("{force_n: 150, interval_s: 3, where: pelvis}", "unknown keys \\['where'\\]"),
+                            ("{force_n: 150, interval_s: 3, body: head}", "pushes.body must be one of")):
+        path = tmp_path / "bad.yaml"
+        path.write_text(f"name: bad\nscenarios:\n  - name: s\n    pushes: {pushes}\n    segments: [{{primitive: stabilize, duration_s: 1}}]\n")
+        with pytest.raises(SuiteError, match=message):
+            load_suite(path, spec)

@@ -483,6 +483,9 @@ def test_workers_split_the_jobs_exactly_once(exports):
     # the command server keys its jobs and report by suite name, as eval does: one name twice is refused
     with pytest.raises(SuiteError, match="share the name 'lmo_basic'"):
         load_suites(["cfg/suites/lmo_basic.yaml", "cfg/suites/lmo_basic.yaml"], spec)
+    # the protocol carries a torso wrench: a suite that pushes the pelvis is refused, not run on the torso
+    with pytest.raises(SuiteError, match="force_on_pelvis.*carries a torso wrench only"):
+        load_suites(["cfg/suites/push_site.yaml"], spec)
 
 
 # --- end to end -------------------------------------------------------------------------------------------------

@@ -184,7 +184,12 @@ class LmoEnv:
                       "duration_s": float(p.get("duration_s", 0.1)), "wrench_full_at": float(p.get("wrench_full_at", 1.0)),
                       # the share of the wrench robots told to move get; wrench_at_rest_only is share 0
                       "wrench_moving_share": 0.0 if p.get("wrench_at_rest_only") else float(p.get("wrench_moving_share", 1.0)),
-                      "wrench_replaces_kick": p.get("wrench_replaces_kick", False)}  # runs before session 44 had none
+                      "wrench_replaces_kick": p.get("wrench_replaces_kick", False),  # runs before session 44 had
+                      "max_angular_velocity": float(p.get("max_angular_velocity", 0.0))}  # these two
+        if self._push["max_angular_velocity"] < 0:
+            raise ConfigError(f"config key 'env.push.max_angular_velocity' must be >= 0 rad/s, got {self._push['max_angular_velocity']}")
+        if self._push["max_angular_velocity"] > 0 and not float(p["max_velocity"]) > 0:
+            raise ConfigError("config key 'env.push.max_angular_velocity' rides on the velocity kick: env.push.max_velocity is 0")
         if not isinstance(self._push["wrench_replaces_kick"], bool):
             raise ConfigError(f"config key 'env.push.wrench_replaces_kick' must be true or false, got {self._push['wrench_replaces_kick']!r}")
         if not 0.0 < self._push["wrench_full_at"] <= 1.0:
@@ -455,7 +460,9 @@ class LmoEnv:
         robots told to move get wrench_moving_share of it (wrench_at_rest_only: none). Neither helped: t69 and t70
         fell under the protocol's push in 10 and 9 of 10 runs (session 41). With wrench_replaces_kick a robot the
         wrench reaches gets no kick on that push: else a robot at rest under t67's schedule met a kick of up to
-        max_velocity per axis and the torso force at once, a push beyond the protocol's."""
+        max_velocity per axis and the torso force at once, a push beyond the protocol's (t76 with it fell more,
+        session 44). max_angular_velocity adds pelvis roll and pitch rates to the kick: the protocol's force lands on
+        the torso, above the CoM, and topples far more robots there than on the pelvis (cfg/suites/push_site.yaml)."""
         p = self._push
         if not p["enabled"]:
             return
@@ -476,6 +483,9 @@ class LmoEnv:
                 v = v * (held <= 0)[:, None]
             qvel = self._qvel[due]
             qvel[:, :2] += rng.uniform(-v, v, (k, 2))
+            if p["max_angular_velocity"] > 0:  # roll and pitch rates, the pelvis frame (a free joint's angular qvel)
+                w = p["max_angular_velocity"] * (v[:, :1] > 0) * level[:, None]
+                qvel[:, 3:5] += rng.uniform(-w, w, (k, 2))
             self._qvel[due] = qvel
         if wrenched:
             f = p["force_n"] * held * rng.uniform(0.5, 1.0, k)

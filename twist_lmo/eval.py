@@ -29,7 +29,7 @@ from twist_lmo.mdp import observations as obs_terms
 from twist_lmo.policy import TrainedActor, load_actor
 from twist_lmo.runs import RunError, selected_iteration, write_text
 from twist_lmo.scenario import SAMPLE_COLUMNS, RobotSample, ScenarioPlayer
-from twist_lmo.suite import DEFAULT_SUITES, METRICS, Suite, SuiteError, load_suite, require_distinct_names
+from twist_lmo.suite import DEFAULT_SUITES, METRICS, PUSH_BODIES, Suite, SuiteError, load_suite, require_distinct_names
 
 
 def evaluation_config(cfg: dict, num_envs: int, episode_s: float) -> dict:
@@ -66,6 +66,7 @@ def run_suites(policy, cfg: dict, suites: list[Suite], seeds: int = 3, threads: 
     players = [ScenarioPlayer(sc, env.command_spec, s.base_pos[i, :2], float(s.yaw[i]), seed=k) for i, (_, sc, k) in enumerate(jobs)]
     ids = np.arange(len(jobs))
     stand = np.array([0.0, 0.0, 0.0, env.command_spec.stand_height])
+    push_bodies = push_rows(env, [sc for _, sc, _ in jobs])
     policy.reset(np.ones(len(jobs), bool))
     t0 = time.time()
     while not all(p.done for p in players):
@@ -75,7 +76,9 @@ def run_suites(policy, cfg: dict, suites: list[Suite], seeds: int = 3, threads: 
         ub = np.stack([t.upper_body if (t and t.upper_body is not None) else np.zeros(11) for t in ticks])
         env.upper_body.set_external(ids, ub)
         env.set_payload(ids, np.array([t.payload if t else (0.0, 0.0, 0.0) for t in ticks]))
-        env.set_wrench(ids, env.robot.torso_body_id, np.stack([t.wrench if t else np.zeros(6) for t in ticks]))
+        wrench = np.stack([t.wrench if t else np.zeros(6) for t in ticks])
+        for body, rows in push_bodies.items():  # each row's push on its scenario's body, zero on the other
+            env.set_wrench(ids, body, wrench * rows[:, None])
         obs, _, dones, extras = env.step(policy.act(obs))
         policy.reset(dones)
         fell = dones & ~extras["time_outs"]
@@ -104,6 +107,14 @@ def run_suites(policy, cfg: dict, suites: list[Suite], seeds: int = 3, threads: 
         report["suites"][suite.name] = {"path": str(suite.path), "scenarios": rows, "passed": all(r["passed"] for r in rows.values())}
     report["passed"] = all(s["passed"] for s in report["suites"].values())
     return report
+
+
+def push_rows(env: LmoEnv, scenarios: list) -> dict[int, np.ndarray]:
+    """Body id -> which rows' pushes land on it (the scenario's ``pushes.body``): the torso's always, for the wrench
+    it carries by default, the pelvis's only where a scenario pushes there."""
+    at = np.array([sc.pushes.get("body", PUSH_BODIES[0]) for sc in scenarios])
+    body_ids = {"torso_link": env.robot.torso_body_id, "pelvis": env.robot.pelvis_body_id}
+    return {body_ids[b]: at == b for b in PUSH_BODIES if b == PUSH_BODIES[0] or np.any(at == b)}
 
 
 def write_traces(trace_dir: Path, players: list[ScenarioPlayer], jobs: list) -> None:

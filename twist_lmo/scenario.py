@@ -62,7 +62,7 @@ class Tick:
     primitive: str
     upper_body: np.ndarray | None  # (11,) deviation from the default pose, or None for the default pose
     payload: tuple[float, float, float]
-    wrench: np.ndarray  # (6,) on the torso, world frame
+    wrench: np.ndarray  # (6,) world frame, on the scenario's push body (suite.PUSH_BODIES; the torso by default)
 
 
 class ScenarioPlayer:

@@ -36,6 +36,9 @@ METRICS = (
 )
 _SEGMENT_KEYS = {"primitive", "u", "sign", "height", "duration_s", "until", "timeout_s"}
 _SCENARIO_KEYS = {"name", "segments", "upper_body", "payload", "pushes", "pass"}
+_PUSH_KEYS = {"force_n", "interval_s", "torque_nm", "duration_s", "body"}
+# where a push lands: the protocol's torso (the default), or the pelvis, to tell the push's momentum from its point
+PUSH_BODIES = ("torso_link", "pelvis")
 
 
 class SuiteError(ValueError):
@@ -195,7 +198,11 @@ def load_suite(path: str | Path, spec: CommandSpec) -> Suite:
         pl = (float(payload.get("left_hand_kg", 0.0)), float(payload.get("right_hand_kg", 0.0)), float(payload.get("torso_kg", 0.0)))
         pushes = raw.get("pushes") or {}
         if pushes and not {"force_n", "interval_s"} <= set(pushes):
-            raise SuiteError(f"{where}.pushes needs force_n and interval_s (optional torque_nm, duration_s)")
+            raise SuiteError(f"{where}.pushes needs force_n and interval_s (optional torque_nm, duration_s, body)")
+        if set(pushes) - _PUSH_KEYS:
+            raise SuiteError(f"{where}.pushes: unknown keys {sorted(set(pushes) - _PUSH_KEYS)} (allowed: {sorted(_PUSH_KEYS)})")
+        if pushes.get("body", PUSH_BODIES[0]) not in PUSH_BODIES:
+            raise SuiteError(f"{where}.pushes.body must be one of {list(PUSH_BODIES)}, got {pushes['body']!r}")
         scenarios.append(
             Scenario(raw["name"], segments, _upper_body(raw.get("upper_body"), where), pl, dict(pushes), {k: float(v) for k, v in thresholds.items()})
         )

@@ -573,6 +573,9 @@ def load_suites(paths, spec, only=None):
             lo, hi = lim.payload_kg
             if not all(lo <= x <= hi for x in sc.payload):
                 raise SuiteError(f"{s.path.name}: scenario '{sc.name}': payloads {list(sc.payload)} kg outside the protocol's [{lo:g}, {hi:g}]")
+            if sc.pushes.get("body", "torso_link") != "torso_link":
+                raise SuiteError(f"{s.path.name}: scenario '{sc.name}': pushes on the {sc.pushes['body']}: the protocol "
+                                 f"carries a torso wrench only (evaluate it in-process: python -m twist_lmo.eval)")
             f, tq = float(sc.pushes.get("force_n", 0.0)), abs(float(sc.pushes.get("torque_nm", 0.0)))
             if f > lim.max_force_n or tq > lim.max_torque_nm:
                 raise SuiteError(f"{s.path.name}: scenario '{sc.name}': pushes above the protocol's {lim.max_force_n:g} N / {lim.max_torque_nm:g} N m")
