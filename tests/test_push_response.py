@@ -12,7 +12,8 @@ def synthetic_trace(end_s: float, touchdown_s: list[float]) -> dict[str, np.ndar
     t = np.round(np.arange(0.02, end_s + 1e-9, 0.02), 2)
     com_x = np.where(t >= 3.0, 0.25 * np.clip(t - 3.0, 0.0, 0.5), 0.0)  # pushed at 3 s: 0.25 m/s for 0.5 s
     touch = np.isin(t, np.round(touchdown_s, 2)).astype(float)
-    return {"t": t, "com_x": com_x, "com_y": np.zeros_like(t), "touchdowns": touch}
+    spin = np.where(np.isclose(t, 3.1) | np.isclose(t, 4.0), 1.5, 0.2)  # 1.5 rad/s 0.1 s after the push, and later
+    return {"t": t, "com_x": com_x, "com_y": np.zeros_like(t), "torso_ang_vel": spin, "touchdowns": touch}
 
 
 def test_each_push_is_measured_until_the_next_one_and_the_fall_is_charged_to_the_last():
@@ -20,6 +21,7 @@ def test_each_push_is_measured_until_the_next_one_and_the_fall_is_charged_to_the
     first, second = push_responses(trace, interval_s=3.0, fell=True)
     assert 0.2 < first["com_speed"] < 0.26 and first["touchdowns"] == 2 and not first["fatal"]
     assert first["fall_after_s"] is None
+    assert first["torso_spin"] == 1.5 and second["torso_spin"] == 0.2  # within the 0.2 s after the push only
     assert second["com_speed"] == 0.0 and second["touchdowns"] == 1 and second["fatal"]  # the falling tick not counted
     assert np.isclose(second["fall_after_s"], 1.0)
     assert np.isclose(first["first_step_s"], 0.3) and np.isclose(second["first_step_s"], 0.4)

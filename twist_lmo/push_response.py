@@ -2,7 +2,8 @@
 ``python -m twist_lmo.push_response <report folder> [--scenario NAME ...] [--after-s 0.2]``.
 
 The report folder is one that ``python -m twist_lmo.eval ... --trace`` wrote (its report.json names the suite, whose
-scenarios give the push interval). Per push: the CoM's horizontal speed ``after_s`` after it began, the touchdowns
+scenarios give the push interval). Per push: the CoM's horizontal speed ``after_s`` after it began, the torso's peak
+angular speed over that time (a push on the torso spins it: cfg/suites/push_site.yaml, session 44), the touchdowns
 until the next push or the fall, how soon the first of them came, and whether the run fell before the next push. A
 push that topples the robot although its CoM moves slowly, or after many steps, points at the policy's recovery
 rather than at the push's momentum (docs/teacher.md, session 40); a first step that comes late, at its timing
@@ -23,7 +24,7 @@ from twist_lmo.config import PROJECT_ROOT, ConfigError, load_config
 from twist_lmo.env import command_spec
 from twist_lmo.suite import SuiteError, load_suite
 
-TRACE_COLUMNS = ("t", "com_x", "com_y", "touchdowns")
+TRACE_COLUMNS = ("t", "com_x", "com_y", "torso_ang_vel", "touchdowns")
 
 
 def read_trace(path: Path) -> dict[str, np.ndarray]:
@@ -37,7 +38,8 @@ def read_trace(path: Path) -> dict[str, np.ndarray]:
 
 def push_responses(trace: dict[str, np.ndarray], interval_s: float, fell: bool, after_s: float = 0.2) -> list[dict]:
     """One record per push the run lived to meet (pushes begin at interval_s, 2 interval_s, ...): ``com_speed``
-    (m/s, averaged over the ``after_s`` after the push began), ``touchdowns`` (summed from the push to the next
+    (m/s, averaged over the ``after_s`` after the push began), ``torso_spin`` (rad/s, the torso's peak angular speed
+    over those ticks), ``touchdowns`` (summed from the push to the next
     one or the run's end), ``first_step_s`` (s from the push to the first of those touchdowns, None without one),
     ``fatal`` (the run fell before the next push) and ``fall_after_s`` (s from the push to the fall, fatal pushes
     only)."""
@@ -51,9 +53,10 @@ def push_responses(trace: dict[str, np.ndarray], interval_s: float, fell: bool, 
         before, later = max(np.searchsorted(t, start) - 1, 0), min(np.searchsorted(t, start + after_s), len(t) - 1)
         fatal = bool(fell) and stop == end
         speed = float(np.hypot(*(com[later] - com[before])) / (t[later] - t[before]))
+        spin = float(trace["torso_ang_vel"][before + 1 : later + 1].max(initial=0.0))
         window = (t >= start) & (t < stop)  # (a fatal push's window ends before the falling tick)
         steps = t[window & (touch > 0)]
-        out.append({"push_s": float(start), "com_speed": speed, "touchdowns": int(touch[window].sum()),
+        out.append({"push_s": float(start), "com_speed": speed, "torso_spin": spin, "touchdowns": int(touch[window].sum()),
                     "first_step_s": round(float(steps[0]) - float(start), 3) if len(steps) else None, "fatal": fatal,
                     "fall_after_s": round(end - float(start), 3) if fatal else None})
     return out
@@ -76,9 +79,9 @@ def response_table(report_dir: Path, scenarios: list[str] | None = None, after_s
         raise ValueError(f"{report_dir} has no report.json: evaluate with --trace first")
     report = json.loads(report_path.read_text())
     spec = command_spec(load_config("env"))  # the suite is read for its pushes alone, which no command spec changes
-    lines = ["| scenario | pushes met | fatal | CoM speed after (m/s) | touchdowns after a fatal push | touchdowns after a "
-             "survived push | first step after a fatal push (s) | first step after a survived push (s) | fall after "
-             "the fatal push (s) |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| scenario | pushes met | fatal | CoM speed after (m/s) | torso's peak angular speed after (rad/s) | "
+             "touchdowns after a fatal push | touchdowns after a survived push | first step after a fatal push (s) | "
+             "first step after a survived push (s) | fall after the fatal push (s) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for suite_name, suite_report in report["suites"].items():
         path = Path(suite_report["path"])
         suite = load_suite(path if path.is_absolute() else PROJECT_ROOT / path, spec)
@@ -95,6 +98,7 @@ def response_table(report_dir: Path, scenarios: list[str] | None = None, after_s
             fatal = [r for r in records if r["fatal"]]
             survived = [r for r in records if not r["fatal"]]
             lines.append(f"| {sc.name} | {len(records)} | {len(fatal)} | {_span([r['com_speed'] for r in records])} | "
+                         f"{_span([r['torso_spin'] for r in records])} | "
                          f"{_span([r['touchdowns'] for r in fatal], '{:.0f}')} | {_span([r['touchdowns'] for r in survived], '{:.0f}')} | "
                          f"{_span(_first_steps(fatal))} | {_span(_first_steps(survived))} | "
                          f"{_span([r['fall_after_s'] for r in fatal])} |")
