@@ -180,8 +180,8 @@ env:
     interval_s: [4.0, 8.0]
     max_velocity: 0.5               # m/s added to the base, uniform per axis (at disturbance level 1)
     max_angular_velocity: 0.0       # rad/s added to the kick's pelvis roll and pitch rates, uniform per axis (level 1).
-                                    #   The protocol's torso force spins the pelvis at 1.28 rad/s at the median, the
-                                    #   same force on the pelvis 0.81 (t73; docs/teacher.md, session 44)
+                                    #   Off: t77 at 0.8 fell in 9 of 10 push_force runs (t66 6) and sidestepped 34-39 %
+                                    #   slow (docs/teacher.md, session 44)
     force_n: 0.0                    # and/or a torso force |F| = U(0.5, 1) x force_n, random horizontal direction,
     torque_nm: 0.0                  #   with a yaw torque U(-1, 1) x torque_nm, held duration_s (the shape of
     duration_s: 0.1                 #   wbvla_table3's pushes: 150 N, 30 N m, 0.1 s)
@@ -194,8 +194,8 @@ env:
     wrench_moving_share: 1.0        # share of the wrench for robots told to move (wrench_at_rest_only: 0). t70 at 0.5
                                     #   fell in 9 of 10 push_force runs and walked forward 17 % slow (session 41)
     wrench_replaces_kick: false     # a robot the torso wrench reaches gets no velocity kick on that push (with
-                                    #   wrench_at_rest_only: the wrench at rest, the kick while moving). Off, t67-t69 met
-                                    #   both at once at rest, beyond the protocol's push (docs/teacher.md, session 44)
+                                    #   wrench_at_rest_only: the wrench at rest, the kick while moving). Off: t76 with it
+                                    #   fell in 9 of 10 push_force runs, 5 of 10 under the protocol's arms (session 44)
 
   randomization:                    # applied per env at reset; each switchable
     friction: {enabled: true, range: [0.4, 1.25]}

@@ -462,7 +462,8 @@ class LmoEnv:
         wrench reaches gets no kick on that push: else a robot at rest under t67's schedule met a kick of up to
         max_velocity per axis and the torso force at once, a push beyond the protocol's (t76 with it fell more,
         session 44). max_angular_velocity adds pelvis roll and pitch rates to the kick: the protocol's force lands on
-        the torso, above the CoM, and topples far more robots there than on the pelvis (cfg/suites/push_site.yaml)."""
+        the torso, above the CoM, and topples far more robots there than on the pelvis (cfg/suites/push_site.yaml);
+        t77 with it fell as often and sidestepped slow (session 44)."""
         p = self._push
         if not p["enabled"]:
             return

@@ -32,7 +32,7 @@ from twist_lmo.sim2sim import protocol as P
 from twist_lmo.sim2sim.metadata import ExportFacts, MetadataError, load_facts
 from twist_lmo.sim2sim.redis_util import Down, Link, Refused
 from twist_lmo.sim2sim.sim_server import Logger, robot_keys
-from twist_lmo.suite import DEFAULT_SUITES, SuiteError, load_suite, require_distinct_names
+from twist_lmo.suite import DEFAULT_SUITES, PUSH_BODIES, SuiteError, load_suite, require_distinct_names
 from twist_lmo.upper_body import CLIP_NAMES, clip_pose
 
 CMD_COLUMNS = (
@@ -573,7 +573,7 @@ def load_suites(paths, spec, only=None):
             lo, hi = lim.payload_kg
             if not all(lo <= x <= hi for x in sc.payload):
                 raise SuiteError(f"{s.path.name}: scenario '{sc.name}': payloads {list(sc.payload)} kg outside the protocol's [{lo:g}, {hi:g}]")
-            if sc.pushes.get("body", "torso_link") != "torso_link":
+            if sc.pushes.get("body", PUSH_BODIES[0]) != PUSH_BODIES[0]:
                 raise SuiteError(f"{s.path.name}: scenario '{sc.name}': pushes on the {sc.pushes['body']}: the protocol "
                                  f"carries a torso wrench only (evaluate it in-process: python -m twist_lmo.eval)")
             f, tq = float(sc.pushes.get("force_n", 0.0)), abs(float(sc.pushes.get("torque_nm", 0.0)))
