@@ -72,6 +72,11 @@ class Scenario:
     def max_duration_s(self) -> float:
         return sum(s.duration_s if s.duration_s is not None else s.timeout_s for s in self.segments)
 
+    @property
+    def push_body(self) -> str:
+        """The body its pushes land on (PUSH_BODIES; the protocol's torso unless ``pushes.body`` says otherwise)."""
+        return self.pushes.get("body", PUSH_BODIES[0])
+
 
 @dataclass(frozen=True)
 class Suite:

@@ -573,8 +573,8 @@ def load_suites(paths, spec, only=None):
             lo, hi = lim.payload_kg
             if not all(lo <= x <= hi for x in sc.payload):
                 raise SuiteError(f"{s.path.name}: scenario '{sc.name}': payloads {list(sc.payload)} kg outside the protocol's [{lo:g}, {hi:g}]")
-            if sc.pushes.get("body", PUSH_BODIES[0]) != PUSH_BODIES[0]:
-                raise SuiteError(f"{s.path.name}: scenario '{sc.name}': pushes on the {sc.pushes['body']}: the protocol "
+            if sc.push_body != PUSH_BODIES[0]:
+                raise SuiteError(f"{s.path.name}: scenario '{sc.name}': pushes on the {sc.push_body}: the protocol "
                                  f"carries a torso wrench only (evaluate it in-process: python -m twist_lmo.eval)")
             f, tq = float(sc.pushes.get("force_n", 0.0)), abs(float(sc.pushes.get("torque_nm", 0.0)))
             if f > lim.max_force_n or tq > lim.max_torque_nm:
