@@ -104,6 +104,14 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tiny_suite, capsys):
     assert set(held) == {"stand", "forward", "backward", "left", "right", "turn_left", "turn_right", "squat"}
     assert all(np.isfinite(list(v.values())).all() for v in held.values())
     assert all(v["roll_range_deg"] >= 0 and v["torso_ang_speed_rms"] >= 0 for v in held.values())
+    bend = np.isin(np.arange(actor.schema.meta["num_actions"]), probe.KNEES) * 0.2  # the knees alone: 0.2, the rest 0
+    constant = SimpleNamespace(schema=actor.schema, obs_groups=actor.obs_groups, reset=lambda done: None,
+                               act=lambda obs: np.tile(bend, (len(obs["policy"]), 1)))
+    knee = 0.2 * actor.cfg["env"]["action_scale"]
+    bent = probe.run_probe(constant, actor.cfg, hold_s=2.0, threads=1)
+    read = np.array([v["knee_offset"] for v in bent.values()])
+    assert np.isclose(read, knee).sum() >= 1  # averaged over all legs it would read a sixth of that
+    assert all(np.isclose(r, knee) or (v["fell"] and r == 0.0) for r, v in zip(read, bent.values()))
     tilt = np.radians(10.0)  # the left side 10 degrees up, then level
     rolled = SimpleNamespace(projected_gravity=np.array([[0.0, -np.sin(tilt), -np.cos(tilt)], [0.0, 0.0, -1.0]]))
     assert np.allclose(probe.pelvis_roll_deg(rolled), [10.0, 0.0])

@@ -11,7 +11,10 @@ horizontal motion of whichever sole moved least at each step, the drift no choic
 drift well above it is the odometry choosing the wrong foot; near it, the gait's feet slide), and the RMS errors of
 the odometry's velocity (``odometry_lin_vel``) and of its mean over the last stance (``odometry_stance_vel``)
 against the true horizontal velocity after the ramp; and how much the walk rocks the body: the pelvis roll's range
-(peak to peak) and the torso's angular speed RMS after the ramp.
+(peak to peak) and the torso's angular speed RMS after the ramp; and the policy's own knee offset after the ramp
+(action_scale x its knee actions, left and right averaged): on the squat, how far it bends past (+) or straightens
+against (-) the gait prior's squat posture (t78 straightened 0.51 rad and stood 0.08 m high; docs/teacher.md,
+session 45).
 A quicker and more telling read of a training run than its return: does it step, walk, turn and squat when told?
 """
 
@@ -31,6 +34,7 @@ from twist_lmo.runs import RunError
 
 RAMP_S = 1.5  # the reference reaches cruise speed within this; velocities are averaged after it
 ANKLE_PITCH = [JOINTS.index(n) for n in ("left_ankle_pitch_joint", "right_ankle_pitch_joint")]
+KNEES = [JOINTS.index(n) for n in ("left_knee_joint", "right_knee_joint")]  # legs lead JOINTS, so also action columns
 
 
 # name -> (primitive, sign): each held command is the one a planner sends for that primitive
@@ -59,7 +63,8 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
     smallest ankle-pitch margin to the soft joint limit (rad, negative beyond it) after the ramp, whether it
     fell, the distance travelled (m), how far the leg odometry ends from the true position (m), the stance slip
     (m, module docstring), the RMS errors of the odometry's velocity and of its stance mean after the ramp (m/s), and
-    after the ramp the pelvis roll's range (degrees, peak to peak) and the torso's angular speed RMS (rad/s)."""
+    after the ramp the pelvis roll's range (degrees, peak to peak), the torso's angular speed RMS (rad/s) and the
+    policy's mean knee offset (rad) until a fall."""
     env = LmoEnv(evaluation_config(cfg, 8, hold_s + 1.0), seed=2000, threads=threads)
     env.schema.check_compatible(policy.schema, policy.obs_groups, what="policy")
     spec = env.command_spec
@@ -74,6 +79,7 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
     lift, tilt, margin = np.zeros(len(u)), np.zeros(len(u)), ankle_margin(env.state)
     slip = np.zeros((len(u), 2))
     roll_lo, roll_hi = np.full(len(u), np.inf), np.full(len(u), -np.inf)
+    knee_sum, knee_ticks = np.zeros(len(u)), np.zeros(len(u))
     for k in range(steps):
         obs, _, dones, extras = env.step(policy.act(obs))
         fell |= dones & ~extras["time_outs"]
@@ -94,6 +100,8 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
             roll = pelvis_roll_deg(s)
             roll_lo, roll_hi = np.where(fell, roll_lo, np.minimum(roll_lo, roll)), np.where(fell, roll_hi, np.maximum(roll_hi, roll))
             torso_speed_sq.append(np.sum(s.torso_ang_vel**2, axis=1))
+            knee_sum += np.where(fell, 0.0, env.action_scale * s.action[:, KNEES].mean(axis=1))
+            knee_ticks += ~fell
     mean = np.mean(vel, axis=0)
     odometry_vel_rms, stance_vel_rms = np.sqrt(np.mean(odometry_vel_error, axis=0)), np.sqrt(np.mean(stance_vel_error, axis=0))
     travel = np.linalg.norm(env.state.base_pos[:, :2] - start, axis=1)
@@ -111,18 +119,19 @@ def run_probe(policy, cfg: dict, hold_s: float = 5.0, threads: int | None = None
             "travel": float(travel[i]), "odometry_drift": float(drift[i]), "stance_slip": float(np.linalg.norm(slip[i])),
             "odometry_vel_rms": float(odometry_vel_rms[i]), "stance_vel_rms": float(stance_vel_rms[i]),
             "roll_range_deg": float(roll_range[i]), "torso_ang_speed_rms": float(torso_speed_rms[i]),
+            "knee_offset": float(knee_sum[i] / max(knee_ticks[i], 1.0)),
         }
         for i, name in enumerate(PROBES)
     }
 
 
 def format_probe(result: dict[str, dict[str, float]]) -> str:
-    lines = ["| command | vx (target) | vy (target) | yaw rate (target) | height (target) | heading error | foot lift | stance sole tilt (°) | ankle margin | travel (m) | odometry drift (m) | stance slip (m) | odometry velocity RMS error (m/s) | its stance mean's (m/s) | pelvis roll range (°) | torso angular speed RMS (rad/s) | fell |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| command | vx (target) | vy (target) | yaw rate (target) | height (target) | heading error | foot lift | stance sole tilt (°) | ankle margin | travel (m) | odometry drift (m) | stance slip (m) | odometry velocity RMS error (m/s) | its stance mean's (m/s) | pelvis roll range (°) | torso angular speed RMS (rad/s) | knee offset (rad) | fell |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in result.items():
         lines.append(
             f"| {name} | {r['vx']:+.3f} ({r['target_vx']:+.2f}) | {r['vy']:+.3f} ({r['target_vy']:+.2f}) | "
-            f"{r['wz']:+.3f} ({r['target_wz']:+.2f}) | {r['h']:.3f} ({r['target_h']:.2f}) | {r['heading_error']:+.3f} | {r['foot_lift']:.3f} | {r['sole_tilt_deg']:.1f} | {r['ankle_margin']:+.3f} | {r['travel']:.2f} | {r['odometry_drift']:.3f} | {r['stance_slip']:.3f} | {r['odometry_vel_rms']:.3f} | {r['stance_vel_rms']:.3f} | {r['roll_range_deg']:.1f} | {r['torso_ang_speed_rms']:.2f} | {'yes' if r['fell'] else 'no'} |"
+            f"{r['wz']:+.3f} ({r['target_wz']:+.2f}) | {r['h']:.3f} ({r['target_h']:.2f}) | {r['heading_error']:+.3f} | {r['foot_lift']:.3f} | {r['sole_tilt_deg']:.1f} | {r['ankle_margin']:+.3f} | {r['travel']:.2f} | {r['odometry_drift']:.3f} | {r['stance_slip']:.3f} | {r['odometry_vel_rms']:.3f} | {r['stance_vel_rms']:.3f} | {r['roll_range_deg']:.1f} | {r['torso_ang_speed_rms']:.2f} | {r['knee_offset']:+.3f} | {'yes' if r['fell'] else 'no'} |"
         )
     return "\n".join(lines)
 
