@@ -13,7 +13,7 @@ the odometry's velocity (``odometry_lin_vel``) and of its mean over the last sta
 against the true horizontal velocity after the ramp; and how much the walk rocks the body: the pelvis roll's range
 (peak to peak) and the torso's angular speed RMS after the ramp; and the policy's own knee offset after the ramp
 (action_scale x its knee actions, left and right averaged): on the squat, how far it bends past (+) or straightens
-against (-) the gait prior's squat posture (t78 straightened 0.51 rad and stood 0.08 m high; docs/teacher.md,
+against (-) the gait prior's squat posture (t78 straightened 0.50 rad here and stood 0.08 m high; docs/teacher.md,
 session 45).
 A quicker and more telling read of a training run than its return: does it step, walk, turn and squat when told?
 """
