@@ -113,8 +113,7 @@ def push_rows(env: LmoEnv, scenarios: list) -> dict[int, np.ndarray]:
     """Body id -> which rows' pushes land on it (the scenario's ``pushes.body``): the torso's always, for the wrench
     it carries by default, the pelvis's only where a scenario pushes there."""
     at = np.array([sc.push_body for sc in scenarios])
-    body_ids = {"torso_link": env.robot.torso_body_id, "pelvis": env.robot.pelvis_body_id}
-    return {body_ids[b]: at == b for b in PUSH_BODIES if b == PUSH_BODIES[0] or np.any(at == b)}
+    return {env.robot.model.body(b).id: at == b for b in PUSH_BODIES if b == PUSH_BODIES[0] or np.any(at == b)}
 
 
 def write_traces(trace_dir: Path, players: list[ScenarioPlayer], jobs: list) -> None:

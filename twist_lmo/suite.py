@@ -206,9 +206,8 @@ def load_suite(path: str | Path, spec: CommandSpec) -> Suite:
             raise SuiteError(f"{where}.pushes needs force_n and interval_s (optional torque_nm, duration_s, body)")
         if set(pushes) - _PUSH_KEYS:
             raise SuiteError(f"{where}.pushes: unknown keys {sorted(set(pushes) - _PUSH_KEYS)} (allowed: {sorted(_PUSH_KEYS)})")
-        if pushes.get("body", PUSH_BODIES[0]) not in PUSH_BODIES:
-            raise SuiteError(f"{where}.pushes.body must be one of {list(PUSH_BODIES)}, got {pushes['body']!r}")
-        scenarios.append(
-            Scenario(raw["name"], segments, _upper_body(raw.get("upper_body"), where), pl, dict(pushes), {k: float(v) for k, v in thresholds.items()})
-        )
+        sc = Scenario(raw["name"], segments, _upper_body(raw.get("upper_body"), where), pl, dict(pushes), {k: float(v) for k, v in thresholds.items()})
+        if sc.push_body not in PUSH_BODIES:
+            raise SuiteError(f"{where}.pushes.body must be one of {list(PUSH_BODIES)}, got {sc.push_body!r}")
+        scenarios.append(sc)
     return Suite(str(data.get("name", p.stem)), p, tuple(scenarios))
