@@ -113,6 +113,38 @@ def test_sampler_refuses_a_bottom_share_outside_0_1(cfg, spec):
         CommandSampler(cfg, spec, 4, np.random.default_rng(0))
 
 
+def squat_share(sampler) -> float:
+    """Share of squat segments (no flag, below stand height) among those every env samples next."""
+    sampler.time_left[:] = 0.0
+    sampler.step(0.02)
+    return float(np.mean(np.all(sampler.u[:, :3] == 0, axis=1) & (sampler.u[:, 3] < sampler.spec.stand_height)))
+
+
+def test_the_squat_share_grows_with_the_squat_error_up_to_its_cap(cfg, spec):
+    cfg["env"]["commands"]["sampler"].update(stand_p=0.5, squat_p=0.25, move_p=0.25, move_squat_p=0.0,
+                                             squat_boost={"tolerance": 0.02, "max_factor": 3.0})
+    sampler = CommandSampler(cfg, spec, 20000, np.random.default_rng(0))
+    for error, factor in ((float("nan"), 1.0), (0.01, 1.0), (0.04, 2.0), (0.2, 3.0)):
+        sampler.set_squat_error(error)
+        assert sampler.squat_factor == factor
+        assert squat_share(sampler) == pytest.approx(0.25 * factor / (0.75 + 0.25 * factor), abs=0.015)
+    cfg["env"]["commands"]["sampler"]["squat_boost"] = None  # off: the configured share whatever the error
+    fixed = CommandSampler(cfg, spec, 20000, np.random.default_rng(0))
+    fixed.set_squat_error(0.2)
+    assert fixed.squat_factor == 1.0 and squat_share(fixed) == pytest.approx(0.25, abs=0.015)
+
+
+@pytest.mark.parametrize("boost, message", [({"tolerance": 0.0, "max_factor": 3.0}, "squat_boost.tolerance"),
+                                            ({"tolerance": 0.02, "max_factor": 0.5}, "squat_boost.max_factor"),
+                                            ({"max_factor": 2.0}, "squat_boost.tolerance"), (3.0, "squat_boost")])
+def test_sampler_refuses_a_malformed_squat_boost(cfg, spec, boost, message):
+    from twist_lmo.config import ConfigError
+
+    cfg["env"]["commands"]["sampler"]["squat_boost"] = boost
+    with pytest.raises(ConfigError, match=message):
+        CommandSampler(cfg, spec, 4, np.random.default_rng(0))
+
+
 def sampled_speed_scales(sampler) -> np.ndarray:
     """Goal-speed scales of the segments every env samples next."""
     sampler.time_left[:] = 0.0

@@ -5,18 +5,23 @@ import numpy as np
 import pytest
 
 from twist_lmo.config import ConfigError, load_config
-from twist_lmo.curriculum import MAX_LEVEL, Curriculum, tracking_ratios, upright_assist_torque
+from twist_lmo.curriculum import MAX_LEVEL, Curriculum, squat_height_errors, tracking_ratios, upright_assist_torque
 from twist_lmo.eval import evaluation_config
 from twist_lmo.env import LmoEnv
 
 
 class FakeState:  # only the fields the curriculum reads
-    def __init__(self, reference, lin_vel, yaw_rate, fell=False):
+    def __init__(self, reference, lin_vel, yaw_rate, fell=False, command=None, height=0.78):
         self.reference = np.asarray(reference, float)
-        self.terminated = np.full(len(self.reference), fell)
+        n = len(self.reference)
+        self.terminated = np.full(n, fell)
         self.base_lin_vel = np.asarray(lin_vel, float)
-        self.base_ang_vel = np.zeros((len(self.reference), 3))
+        self.base_ang_vel = np.zeros((n, 3))
         self.base_ang_vel[:, 2] = yaw_rate
+        self.command = np.tile([1.0, 0, 0, 0.78], (n, 1)) if command is None else np.asarray(command, float)
+        self.moving = np.any(self.command[:, :3] != 0, axis=1) | np.any(self.reference[:, :3] != 0, axis=1)
+        self.base_pos = np.zeros((n, 3))
+        self.base_pos[:, 2] = height
 
 
 def curriculum(**kw):
@@ -36,6 +41,28 @@ def test_tracking_ratio_is_the_realised_share_along_the_command():
     assert np.isnan(lin[3])  # a 0.05 m/s ramp is not yet a command
     assert np.isnan(yaw[:3]).all()
     np.testing.assert_allclose(yaw[3], 0.5)
+
+
+def test_squat_error_is_measured_only_where_the_squat_bottom_is_held():
+    bottom = 0.62
+    held = [0, 0, 0, bottom]
+    s = FakeState(
+        reference=[held, held, held, [0, 0, 0, 0.70], [0.3, 0, 0, bottom]],  # 4: still descending; 5: walking low
+        lin_vel=np.zeros((5, 3)), yaw_rate=0.0,
+        command=[held, held, [0, 0, 0, 0.70], held, [1, 0, 0, bottom]],  # 3: told a half squat
+        height=[0.66, 0.60, 0.70, 0.75, 0.62],
+    )
+    err = squat_height_errors(s, bottom)
+    np.testing.assert_allclose(err[:2], [0.04, 0.02])
+    assert np.isnan(err[2:]).all()
+    c = curriculum()
+    assert np.isnan(c.stats()["squat_height_error"])
+    c.observe(s)
+    c.observe(FakeState([held], [[0, 0, 0]], 0.0, fell=True, command=[held], height=0.30))  # a fall is not a squat
+    c.update()
+    assert c.stats()["squat_height_error"] == pytest.approx(0.03)
+    c.update()  # a window without a held squat measures none
+    assert np.isnan(c.squat_error)
 
 
 def test_level_moves_up_on_tracking_down_on_failure_and_holds_between():
@@ -144,3 +171,24 @@ def test_assist_lets_the_gait_prior_step_without_a_fall_in_the_real_model():
 
     assert falls_while_stepping(MAX_LEVEL) == 1.0  # unassisted, lifting a foot without balancing topples the robot
     assert falls_while_stepping(0.0) == 0.0  # held upright, it steps
+
+
+def test_the_env_boosts_the_squat_share_from_its_own_squat_on_the_real_model():
+    """Robots held at the squat's bottom with zero actions: the iteration's measured height error (the real model's
+    pelvis against the reference) sets the sampler's squat boost, and progress.csv's figures carry both."""
+    over = ["env.threads=1", "env.upper_body.enabled=false", "env.commands.sampler.squat_boost.tolerance=0.001",
+            "env.commands.sampler.squat_boost.max_factor=50"]
+    env = LmoEnv(load_config("env", over), num_envs=4)
+    spec = env.command_spec
+    env.commands.set_external(np.arange(4), np.array([[0.0, 0.0, 0.0, spec.height_range[0]]] * 4))
+    heights = []
+    for step in range(100):  # 2 s: the descent takes (0.78 - 0.62) / 0.15 = 1.07 s
+        reference = env.state.reference[:, 3].copy()  # the step's own (env.state then holds the next step's)
+        env.step(np.zeros((4, 12)))
+        if reference[0] <= spec.height_range[0] + 0.005:
+            heights.append(reference - env.state.base_pos[:, 2])
+    env.update_curriculum(0.0)
+    expected = np.mean(np.abs(np.concatenate(heights)))
+    stats = env.training_stats()
+    assert stats["squat_height_error"] == pytest.approx(expected, rel=1e-6) and expected > 0.001
+    assert env.commands.squat_factor == stats["squat_boost"] == pytest.approx(min(expected / 0.001, 50.0))

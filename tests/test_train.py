@@ -69,12 +69,19 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tiny_suite, capsys):
     assert 0.0 <= ck["infos"]["curriculum_level"] <= 2.0  # the curriculum level resumes with the run
     rows = progress_rows(d)
     assert [r["iteration"] for r in rows] == ["0", "1"]
-    assert {"tracking_lin", "tracking_yaw", "assist", "disturbance"} <= set(rows[0])
+    assert {"tracking_lin", "tracking_yaw", "assist", "disturbance", "squat_height_error", "squat_boost"} <= set(rows[0])
+    # a run saved before the squat columns existed (its CSV without them) resumes under its own header
+    old_columns = [c for c in rows[0] if not c.startswith("squat_")]
+    with open(d / "progress.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, old_columns, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
     # resume: same expid continues the iteration count and the CSV
     assert train.main(["tiny_a", "cpu", "train.max_iterations=4"]) == 0
     assert max(checkpoints(d)) == 3
     rows = progress_rows(d)
     assert [r["iteration"] for r in rows] == ["0", "1", "2", "3"]
+    assert list(rows[0]) == old_columns and all(None not in r and float(r["elapsed_s"]) >= 0 for r in rows)
     # a fresh start with a mistyped override is refused before the run is deleted
     assert train.main(["tiny_a", "cpu", "env.no_such_key=1", "--fresh"]) == 2
     assert max(checkpoints(d)) == 3
@@ -85,7 +92,6 @@ def test_tiny_run_checkpoints_resumes_and_evaluates(tiny_suite, capsys):
     report = d / "eval" / "3" / "tiny" / "report.json"  # another suite than the default two: its own folder
     assert report.is_file() and (report.parent / "report.md").is_file()
     assert not (d / "eval" / "3" / "report.json").exists()
-    import csv
     import json
 
     r = json.loads(report.read_text())

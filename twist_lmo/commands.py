@@ -208,7 +208,8 @@ class CommandSampler:
     ``single_axis_p``, otherwise two, random signs, stand height or with ``move_squat_p`` a random height), each with
     a random goal-speed scale per axis (``speed_scale``, narrowing to ``final_speed_scale`` with the disturbance).
     Every segment switch is a start or a stop for the reference
-    shaper.
+    shaper. With ``squat_boost`` the squat's share grows with the squat's height error on the last iteration's
+    rollouts (``set_squat_error``), so a run that drifts out of its squat trains it more instead of skipping it.
     """
 
     def __init__(self, cfg: dict, spec: CommandSpec, num_envs: int, rng: np.random.Generator):
@@ -221,7 +222,19 @@ class CommandSampler:
         w = np.array([c["stand_p"], c["squat_p"], c["move_p"]], float)
         if np.any(w < 0) or w.sum() <= 0:
             raise ConfigError("config keys 'env.commands.sampler.{stand_p,squat_p,move_p}' must be >= 0 with a positive sum")
+        self.base_weights = w
         self.kind_p = w / w.sum()
+        boost = c.get("squat_boost")  # runs saved before it existed: none
+        if boost is None:
+            self.squat_tolerance, self.squat_max_factor = np.inf, 1.0
+        else:
+            if not isinstance(boost, dict):
+                raise ConfigError(f"config key 'env.commands.sampler.squat_boost' must be null or {{tolerance, max_factor}}, got {boost!r}")
+            require_positive(cfg, "env.commands.sampler.squat_boost.tolerance", "env.commands.sampler.squat_boost.max_factor")
+            self.squat_tolerance, self.squat_max_factor = float(boost["tolerance"]), float(boost["max_factor"])
+            if self.squat_max_factor < 1.0:
+                raise ConfigError(f"config key 'env.commands.sampler.squat_boost.max_factor' must be >= 1, got {self.squat_max_factor}")
+        self.squat_factor = 1.0
         self.single_axis_p = float(c["single_axis_p"])
         self.move_squat_p = float(c["move_squat_p"])
         self.squat_bottom_p = float(c.get("squat_bottom_p", 0.0))  # runs saved before it existed: uniform heights
@@ -243,6 +256,13 @@ class CommandSampler:
         under the strongest disturbances."""
         d = float(np.clip(disturbance, 0.0, 1.0))
         self.speed_range = tuple((1.0 - d) * a + d * b for a, b in zip(self.initial_speed_range, self.final_speed_range))
+
+    def set_squat_error(self, error: float) -> None:
+        """Scale the squat segments' weight by error / tolerance, clipped to [1, max_factor], for segments sampled
+        from now on (``error``: mean |height - reference| at the squat's bottom, m; NaN, none measured: no boost)."""
+        self.squat_factor = 1.0 if error != error else float(np.clip(error / self.squat_tolerance, 1.0, self.squat_max_factor))
+        w = self.base_weights * [1.0, self.squat_factor, 1.0]
+        self.kind_p = w / w.sum()
 
     def reset(self, ids: np.ndarray) -> None:
         self.u[ids] = [0.0, 0.0, 0.0, self.spec.stand_height]

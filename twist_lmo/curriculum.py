@@ -25,6 +25,7 @@ from twist_lmo.mdp.state import State
 
 MIN_COMMANDED = 0.1  # m/s or rad/s: references smaller than this are ramps, not yet a command to measure
 MAX_LEVEL = 2.0
+SQUAT_SETTLED = 0.005  # m: a squat's reference height this close to the bottom has finished its descent
 
 
 def tracking_ratios(s: State) -> tuple[np.ndarray, np.ndarray]:
@@ -36,6 +37,14 @@ def tracking_ratios(s: State) -> tuple[np.ndarray, np.ndarray]:
     ref_wz = s.reference[:, 2]
     yaw = np.where(np.abs(ref_wz) > MIN_COMMANDED, s.base_ang_vel[:, 2] * ref_wz / np.maximum(ref_wz**2, 1e-12), np.nan)
     return lin, yaw
+
+
+def squat_height_errors(s: State, bottom: float) -> np.ndarray:
+    """Per-env |pelvis height - reference height| where the robot is told to hold the bottom of the squat (no flag,
+    h* at ``bottom``, the reference's descent finished); NaN elsewhere. What lmo_basic's squat and place judge."""
+    at_bottom = (~s.moving & (s.command[:, 3] <= bottom + 1e-6)
+                 & (s.reference[:, 3] <= bottom + SQUAT_SETTLED) & ~s.terminated)
+    return np.where(at_bottom, np.abs(s.reference[:, 3] - s.base_pos[:, 2]), np.nan)
 
 
 def upright_assist_torque(rot: np.ndarray, ang_vel_body: np.ndarray, stiffness: float, damping: float) -> np.ndarray:
@@ -75,6 +84,9 @@ class Curriculum:
         self.disturb_until = None if c.get("disturb_until") is None else float(c["disturb_until"])
         self.calm_share = float(c.get("calm_share", 0.0))  # runs saved before it existed disturbed every env
         self.episode_steps = int(episode_steps)
+        self.squat_bottom = float(cfg["env"]["commands"]["height_range"][0])
+        self._squat_sum, self._squat_count = 0.0, 0
+        self.squat_error = float("nan")
         self._falls = 0
         self._env_steps = 0
         self.fall_rate = float("nan")
@@ -96,7 +108,7 @@ class Curriculum:
         self._sums = np.zeros(2)
         self._counts = np.zeros(2)
         self.lin_ratio = float("nan")
-        self.yaw_ratio = float("nan")
+        self.yaw_ratio = float("nan")  # these and squat_error: the last closed iteration's means (NaN: none measured)
 
     @property
     def assist(self) -> float:
@@ -111,13 +123,17 @@ class Curriculum:
         return (np.arange(num_envs) >= round(self.calm_share * num_envs)).astype(float)
 
     def observe(self, s: State) -> None:
-        """Accumulate one control step of tracking and falls (called by the env every step)."""
+        """Accumulate one control step of tracking, falls and the squat's height (called by the env every step)."""
         self._falls += int(np.sum(s.terminated))
         self._env_steps += len(s.terminated)
         for k, ratio in enumerate(tracking_ratios(s)):
             ok = ~np.isnan(ratio)
             self._sums[k] += np.clip(ratio[ok], -1.0, 2.0).sum()
             self._counts[k] += ok.sum()
+        err = squat_height_errors(s, self.squat_bottom)
+        held = ~np.isnan(err)
+        self._squat_sum += float(err[held].sum())
+        self._squat_count += int(held.sum())
 
     @property
     def score(self) -> float:
@@ -133,6 +149,8 @@ class Curriculum:
         self._sums[:] = 0.0
         self._counts[:] = 0.0
         self._falls = self._env_steps = 0
+        self.squat_error = self._squat_sum / self._squat_count if self._squat_count else float("nan")
+        self._squat_sum, self._squat_count = 0.0, 0
         score = self.score
         if score == score:
             if score < self.demote or self.fall_rate > self.max_falls:
@@ -153,4 +171,4 @@ class Curriculum:
 
     def stats(self) -> dict[str, float]:
         return {"tracking_lin": self.lin_ratio, "tracking_yaw": self.yaw_ratio, "fall_rate": self.fall_rate,
-                "assist": self.assist, "disturbance": self.disturbance}
+                "assist": self.assist, "disturbance": self.disturbance, "squat_height_error": self.squat_error}

@@ -278,9 +278,14 @@ class LmoEnv:
 
     def update_curriculum(self, progress: float = 0.0) -> float:
         """One training iteration ended (``progress``: share of the training budget spent): move the curriculum on
-        the tracking and falls just measured; returns the level."""
+        the tracking and falls just measured, and the squat's share on its height error; returns the level."""
         self.set_curriculum_level(self.curriculum.update(progress))
+        self.commands.set_squat_error(self.curriculum.squat_error)
         return self.curriculum.level
+
+    def training_stats(self) -> dict[str, float]:
+        """The curriculum's figures of the last iteration and the squat share's boost they set (progress.csv)."""
+        return self.curriculum.stats() | {"squat_boost": self.commands.squat_factor}
 
     def set_payload(self, ids: np.ndarray, payload: np.ndarray) -> None:
         """Set [left hand, right hand, torso] payload masses (kg) of these envs now. Evaluation sets every row's each

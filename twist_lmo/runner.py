@@ -44,7 +44,10 @@ class CompactLogger(Logger):
         self.columns = ["iteration", "elapsed_s", "env_steps", "steps_per_s", "mean_return", "mean_episode_length", "fell"]
         self.columns += list(curriculum())
         self.columns += [f"rew_{t}" for t in term_names]
-        if not csv_path.exists():
+        if csv_path.exists():  # a resumed run keeps its file's columns (runs saved before a column existed lack it)
+            with open(csv_path, newline="") as f:
+                self.columns = next(csv.reader(f), self.columns)
+        else:
             with open(csv_path, "w", newline="") as f:
                 csv.writer(f).writerow(self.columns)
 
@@ -80,16 +83,18 @@ class CompactLogger(Logger):
             self.writer.add_scalar(f"Curriculum/{k}", v, it)
         print(
             f"it {it:5d} | {fps:7.0f} steps/s | return {mean_ret:8.2f} | ep len {mean_len:6.1f} | fell {extras.get('Episode_Termination/fell', float('nan')):.2f} | "
-            + f"track lin {cur['tracking_lin']:+.2f} yaw {cur['tracking_yaw']:+.2f} falls {cur['fall_rate']:.2f} assist {cur['assist']:.2f} dist {cur['disturbance']:.2f} | "
+            + f"track lin {cur['tracking_lin']:+.2f} yaw {cur['tracking_yaw']:+.2f} falls {cur['fall_rate']:.2f} assist {cur['assist']:.2f} dist {cur['disturbance']:.2f} "
+            + f"squat err {cur['squat_height_error']:.3f} x{cur['squat_boost']:.1f} | "
             + " ".join(f"{k} {v:+.3f}" for k, v in main)
             + f" | {elapsed / 60:5.1f} min, ETA {eta / 60:4.1f} min",
             flush=True,
         )
-        row = [it, round(elapsed, 1), self.tot_timesteps, round(fps), mean_ret, mean_len, extras.get("Episode_Termination/fell", "")]
-        row += list(cur.values())
-        row += [terms[t] for t in self.term_names]
+        row = dict(zip(self.columns[:7], [it, round(elapsed, 1), self.tot_timesteps, round(fps), mean_ret, mean_len,
+                                          extras.get("Episode_Termination/fell", "")]))
+        row.update(cur)
+        row.update({f"rew_{t}": terms[t] for t in self.term_names})
         with open(self.csv_path, "a", newline="") as f:
-            csv.writer(f).writerow(row)
+            csv.DictWriter(f, self.columns, restval="", extrasaction="ignore").writerow(row)
 
 
 def annealed_desired_kl(desired_kl: float, anneal: dict | None, progress: float) -> float:
@@ -134,7 +139,7 @@ class LmoRunner(OnPolicyRunner):
         self.elapsed_before = 0.0  # training seconds spent in earlier (resumed) sessions
         self.session_start = time.monotonic()
         self.logger.__class__ = CompactLogger  # the Logger built by OnPolicyRunner, with our console/CSV output
-        self.logger.configure(Path(log_dir) / "progress.csv", term_names, self.clock, env.env.curriculum.stats)
+        self.logger.configure(Path(log_dir) / "progress.csv", term_names, self.clock, env.env.training_stats)
         self.iteration_callbacks.append(LmoRunner._after_iteration)
         self.periodic: list[tuple[int, Callable[["LmoRunner", int], None]]] = []
         self.total_iterations = 1  # set by learn_until_done: the curriculum's clock when there is no time limit
