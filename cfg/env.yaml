@@ -61,11 +61,11 @@ env:
       squat_p: 0.15
       squat_bottom_p: 0.5           # share of squat segments at the bottom height: t27 with it passed 33 of 40 squats
                                     #   at four checkpoints, t26 (uniform heights) 0 of 40 (docs/teacher.md, session 16)
-      squat_boost:                  # the squat's weight x clip(error / tolerance, 1, max_factor), from the mean height
-        tolerance: 0.015            #   error at the squat's bottom on the last iteration's rollouts (progress.csv:
-        max_factor: 3.0             #   squat_height_error, squat_boost). Why: t78 drifted out of its squat while the
-                                    #   disturbance rose (0.026 m at 400 iterations, 0.080 at 998) and the 8 runs before
-                                    #   it held theirs 0.009-0.029 m high (20 seeds); null: fixed shares (session 46)
+      squat_boost: null             # or {tolerance: m, max_factor}: the squat's weight x clip(error / tolerance, 1,
+                                    #   max_factor), from the mean height error at the squat's bottom on the last
+                                    #   iteration's rollouts (progress.csv: squat_height_error, squat_boost). Off: t79
+                                    #   with {0.015, 3} held its squats 0.029 m high (median, 20 seeds; 35 of 40 squat
+                                    #   and place runs), no tighter than the runs before it (session 46, docs/teacher.md)
       move_p: 0.7
       single_axis_p: 0.7
       move_squat_p: 0.25

@@ -176,8 +176,8 @@ def test_assist_lets_the_gait_prior_step_without_a_fall_in_the_real_model():
 def test_the_env_boosts_the_squat_share_from_its_own_squat_on_the_real_model():
     """Robots held at the squat's bottom with zero actions: the iteration's measured height error (the real model's
     pelvis against the reference) sets the sampler's squat boost, and progress.csv's figures carry both."""
-    over = ["env.threads=1", "env.upper_body.enabled=false", "env.commands.sampler.squat_boost.tolerance=0.001",
-            "env.commands.sampler.squat_boost.max_factor=50"]
+    over = ["env.threads=1", "env.upper_body.enabled=false",
+            "env.commands.sampler.squat_boost={tolerance: 0.001, max_factor: 50}"]  # (off in the default)
     env = LmoEnv(load_config("env", over), num_envs=4)
     spec = env.command_spec
     env.commands.set_external(np.arange(4), np.array([[0.0, 0.0, 0.0, spec.height_range[0]]] * 4))

@@ -1,7 +1,8 @@
 """Learning curve of a run as a markdown table: ``python -m twist_lmo.curve <expid> [--every-min M] [--out PATH]``.
 
 Rows every M minutes of training wall clock from ``progress.csv`` (return, episode length, fall rate and, for runs
-with the curriculum, the tracking ratios, assist and disturbance), with the suite passes from ``eval/history.csv``
+with the curriculum, the tracking ratios, assist and disturbance, and for runs since session 46 the squat's height
+error at its bottom and the squat share's boost), with the suite passes from ``eval/history.csv``
 (periodic evaluation during training) where one was taken.
 """
 
@@ -14,7 +15,8 @@ from pathlib import Path
 
 from twist_lmo.runs import RunError, existing_run
 
-CURRICULUM_COLUMNS = ("tracking_lin", "tracking_yaw", "assist", "disturbance")
+CURRICULUM_COLUMNS = {"tracking_lin": 2, "tracking_yaw": 2, "assist": 2, "disturbance": 2, "squat_height_error": 3,
+                      "squat_boost": 1}  # column: decimals
 
 
 def _rows(path: Path) -> list[dict]:
@@ -22,6 +24,10 @@ def _rows(path: Path) -> list[dict]:
         return []
     with open(path) as f:
         return list(csv.DictReader(f))
+
+
+def _figure(value: str | None, decimals: int) -> str:
+    return "—" if value in ("", None) else f"{float(value):.{decimals}f}"
 
 
 def curve_table(d: Path, every_min: float = 5.0) -> str:
@@ -44,7 +50,7 @@ def curve_table(d: Path, every_min: float = 5.0) -> str:
             fell = r["fell"]
             fell = f"{float(fell):.2f}" if fell not in ("", None) else "—"
             lines.append(f"| {t:.1f} | {it} | {int(float(r['env_steps']))} | {float(r['mean_return']):.2f} | "
-                         f"{float(r['mean_episode_length']):.0f} | {fell} | " + "".join(f"{float(r[c]):.2f} | " for c in extra)
+                         f"{float(r['mean_episode_length']):.0f} | {fell} | " + "".join(f"{_figure(r[c], CURRICULUM_COLUMNS[c])} | " for c in extra)
                          + f"{last_eval} |")
             next_t = t + every_min
     return "\n".join(lines)
