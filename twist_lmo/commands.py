@@ -209,7 +209,8 @@ class CommandSampler:
     a random goal-speed scale per axis (``speed_scale``, narrowing to ``final_speed_scale`` with the disturbance).
     Every segment switch is a start or a stop for the reference
     shaper. With ``squat_boost`` the squat's share grows with the squat's height error on the last iteration's
-    rollouts (``set_squat_error``), so a run that drifts out of its squat trains it more instead of skipping it.
+    rollouts (``set_squat_error``), so that a run drifting out of its squat trains it more (off in the default: in t79
+    it did not hold the squat, docs/teacher.md session 46).
     """
 
     def __init__(self, cfg: dict, spec: CommandSpec, num_envs: int, rng: np.random.Generator):
