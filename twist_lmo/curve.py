@@ -47,10 +47,8 @@ def curve_table(d: Path, every_min: float = 5.0) -> str:
             last_eval = ", ".join(evals[it])
         t = float(r["elapsed_s"]) / 60
         if t + 1e-9 >= next_t or i == len(progress) - 1:
-            fell = r["fell"]
-            fell = f"{float(fell):.2f}" if fell not in ("", None) else "—"
             lines.append(f"| {t:.1f} | {it} | {int(float(r['env_steps']))} | {float(r['mean_return']):.2f} | "
-                         f"{float(r['mean_episode_length']):.0f} | {fell} | " + "".join(f"{_figure(r[c], CURRICULUM_COLUMNS[c])} | " for c in extra)
+                         f"{float(r['mean_episode_length']):.0f} | {_figure(r['fell'], 2)} | " + "".join(f"{_figure(r[c], CURRICULUM_COLUMNS[c])} | " for c in extra)
                          + f"{last_eval} |")
             next_t = t + every_min
     return "\n".join(lines)

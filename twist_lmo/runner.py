@@ -30,6 +30,9 @@ class StopTraining(Exception):
     """Raised once the iteration is logged to end ``learn`` after a checkpoint was written."""
 
 
+RUN_COLUMNS = ("iteration", "elapsed_s", "env_steps", "steps_per_s", "mean_return", "mean_episode_length", "fell")
+
+
 class CompactLogger(Logger):
     """rsl-rl's Logger with its console block replaced by one line and a CSV row per iteration."""
 
@@ -41,8 +44,7 @@ class CompactLogger(Logger):
         self.clock = clock  # () -> (elapsed_s, limit_s)
         self.stop_after_log: str | None = None  # set by the runner's callback: the reason to stop once this iteration is logged
         self.curriculum = curriculum  # () -> tracking ratios, assist and disturbance of the iteration
-        self.columns = ["iteration", "elapsed_s", "env_steps", "steps_per_s", "mean_return", "mean_episode_length", "fell"]
-        self.columns += list(curriculum())
+        self.columns = list(RUN_COLUMNS) + list(curriculum())
         self.columns += [f"rew_{t}" for t in term_names]
         if csv_path.exists():  # a resumed run keeps its file's columns (runs saved before a column existed lack it)
             with open(csv_path, newline="") as f:
@@ -89,8 +91,8 @@ class CompactLogger(Logger):
             + f" | {elapsed / 60:5.1f} min, ETA {eta / 60:4.1f} min",
             flush=True,
         )
-        row = dict(zip(self.columns[:7], [it, round(elapsed, 1), self.tot_timesteps, round(fps), mean_ret, mean_len,
-                                          extras.get("Episode_Termination/fell", "")]))
+        row = dict(zip(RUN_COLUMNS, [it, round(elapsed, 1), self.tot_timesteps, round(fps), mean_ret, mean_len,
+                                     extras.get("Episode_Termination/fell", "")]))
         row.update(cur)
         row.update({f"rew_{t}": terms[t] for t in self.term_names})
         with open(self.csv_path, "a", newline="") as f:
