@@ -46,6 +46,15 @@ def track_height_exp(s: State, sigma: float = 0.05) -> np.ndarray:
 
 
 @term
+def track_height_squat_exp(s: State, sigma: float = 0.03, squat_below: float = 0.76) -> np.ndarray:
+    """``track_height_exp`` paid only while told to hold a squat (no flag, h* below ``squat_below`` m: the stand
+    height less commands.SQUAT_MARGIN). t80's fine height kernel at twice its weight everywhere held the squat 0.015 m
+    off (median; 0.029 without) but cost the walk 11 falls in 140 (docs/teacher.md, session 46): this pays the
+    squat's depth without taxing the walk's bounce."""
+    return track_height_exp(s, sigma) * (~s.moving & (s.command[:, 3] < squat_below))
+
+
+@term
 def track_heading_exp(s: State, sigma: float = 0.3) -> np.ndarray:
     """Face the integrated reference heading: holds the heading while standing and ends a turn where told."""
     return np.exp(-(s.heading_error**2) / sigma**2)
