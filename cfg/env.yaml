@@ -123,6 +123,9 @@ env:
     track_position_cross: {term: track_position_cross_exp, weight: 1.5, sigma: 0.3}
     # session 8, t18: lmo_basic 21/21 (t16 17/21): the CoM over the feet while standing, and a fine height kernel
     track_height_fine: {term: track_height_exp, weight: 1.0, sigma: 0.03}
+    # session 47, t81: the fine kernel again while told to hold a squat, so the squat gets t80's weight 2 and the walk
+    #   keeps 1: 40 of 40 squats and places with 20 seeds (median height error 0.014 m), 135/140 (docs/teacher.md)
+    track_height_squat: {term: track_height_squat_exp, weight: 1.0, sigma: 0.03}
     lin_vel_z_l2: {weight: -1.0}
     ang_vel_xy_l2: {weight: -0.05}
     flat_orientation_l2: {weight: -5.0}
