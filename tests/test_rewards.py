@@ -128,14 +128,18 @@ def test_gait_terms_are_gated_by_moving(base_state):
 
 
 def test_squat_height_kernel_pays_only_while_told_to_hold_a_squat(base_state):
-    s, _ = base_state
+    from twist_lmo.commands import squat_commanded
+
+    s, env = base_state
     low = np.array([[0.0, 0.0, 0.0, 0.62]] * 4)
-    held = crafted(s, moving=np.zeros(4, bool), command=low, reference=low, base_pos=np.array([[0, 0, 0.62]] * 4))
+    held = crafted(s, moving=np.zeros(4, bool), command=low, reference=low, base_pos=np.array([[0, 0, 0.62]] * 4),
+                   squat_commanded=squat_commanded(low, env.command_spec))
     assert np.allclose(R.track_height_squat_exp(held), 1.0)
     assert np.allclose(R.track_height_squat_exp(crafted(held, base_pos=np.array([[0, 0, 0.65]] * 4))), np.exp(-1.0))
     assert np.all(R.track_height_squat_exp(crafted(held, moving=np.ones(4, bool))) == 0)  # walking low: free
     standing = np.array([[0.0, 0.0, 0.0, 0.78]] * 4)
-    tall = crafted(held, command=standing, reference=standing, base_pos=np.array([[0, 0, 0.78]] * 4))
+    tall = crafted(held, command=standing, reference=standing, base_pos=np.array([[0, 0, 0.78]] * 4),
+                   squat_commanded=squat_commanded(standing, env.command_spec))
     assert np.all(R.track_height_squat_exp(tall) == 0)  # told to stand tall: the other kernels' business
 
 

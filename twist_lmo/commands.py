@@ -184,12 +184,16 @@ def primitive_command(name: str, spec: CommandSpec, sign: int = 1, height: float
     return u
 
 
+def squat_commanded(u: np.ndarray, spec: CommandSpec) -> np.ndarray:
+    """(N,) bool: h* asks for a squat (below the stand height by more than SQUAT_MARGIN)."""
+    return np.atleast_2d(u)[:, 3] < spec.stand_height - SQUAT_MARGIN
+
+
 def label_primitives(u: np.ndarray, spec: CommandSpec) -> np.ndarray:
     """Primitive index per command (N,4): translation first, then turning, then squatting, else stabilize."""
     u = np.atleast_2d(u)
     labels = np.full(len(u), PRIMITIVES.index("stabilize"))
-    squat = u[:, 3] < spec.stand_height - SQUAT_MARGIN
-    labels[squat] = PRIMITIVES.index("squat_place")
+    labels[squat_commanded(u, spec)] = PRIMITIVES.index("squat_place")
     labels[u[:, 2] != 0] = PRIMITIVES.index("turn_to_target")
     labels[u[:, 1] != 0] = PRIMITIVES.index("sidestep_align")
     labels[u[:, 0] != 0] = PRIMITIVES.index("approach")

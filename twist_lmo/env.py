@@ -21,7 +21,7 @@ import mujoco.batch
 import numpy as np
 
 from twist_lmo import odometry
-from twist_lmo.commands import CommandSampler, CommandSpec, advance_heading_goal, advance_position_goal, rotate_planar, shape_reference, wrap_angle, yaw_of
+from twist_lmo.commands import CommandSampler, CommandSpec, advance_heading_goal, advance_position_goal, rotate_planar, shape_reference, squat_commanded, wrap_angle, yaw_of
 from twist_lmo.config import ConfigError, require_positive
 from twist_lmo.curriculum import MAX_LEVEL, Curriculum, upright_assist_torque
 from twist_lmo.deploy import control_targets
@@ -612,6 +612,7 @@ class LmoEnv:
             odometry_stance_vel=rotate_planar(self.odometry_stance_vel, -yaw),
             odometry_xy=self.odometry_xy.copy(),
             moving=moving,
+            squat_commanded=squat_commanded(self.commands.u, self.command_spec),
             push_age=self.push_age.copy(),
             upper_body_speed=self.upper_body.target_speed.copy(),
             gait_phase=self.gait_phase.copy(),

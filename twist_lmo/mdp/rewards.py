@@ -46,12 +46,11 @@ def track_height_exp(s: State, sigma: float = 0.05) -> np.ndarray:
 
 
 @term
-def track_height_squat_exp(s: State, sigma: float = 0.03, squat_below: float = 0.76) -> np.ndarray:
-    """``track_height_exp`` paid only while told to hold a squat (no flag, h* below ``squat_below`` m: the default
-    stand height 0.78 less commands.SQUAT_MARGIN; change it with ``env.commands.height_range``). t80's fine height
-    kernel at twice its weight everywhere held the squat 0.015 m off (median; t79 0.029) but cost the walk 11 falls in
-    140; this pays the squat's depth alone (t81: 0.014 m, 3 falls; docs/teacher.md, sessions 46-47)."""
-    return track_height_exp(s, sigma) * (~s.moving & (s.command[:, 3] < squat_below))
+def track_height_squat_exp(s: State, sigma: float = 0.03) -> np.ndarray:
+    """``track_height_exp`` paid only while told to hold a squat (no flag, h* a squat's: ``squat_commanded``). t80's
+    fine height kernel at twice its weight everywhere held the squat 0.015 m off (median; t79 0.029) but cost the walk
+    11 falls in 140; this pays the squat's depth alone (t81: 0.014 m, 3 falls; docs/teacher.md, sessions 46-47)."""
+    return track_height_exp(s, sigma) * (~s.moving & s.squat_commanded)
 
 
 @term

@@ -42,6 +42,7 @@ class State:
     odometry_stance_vel: np.ndarray  # (N,2) its mean over the last half gait period (one stance), heading frame, m/s
     odometry_xy: np.ndarray  # (N,2) the leg odometry's base position, world, m (equal to base_pos at reset)
     moving: np.ndarray  # (N,) bool: a flag is set or the reference has not yet come to rest
+    squat_commanded: np.ndarray  # (N,) bool: h* asks for a squat (commands.squat_commanded)
     push_age: np.ndarray  # (N,) s since training's last push on the env began (inf before one; evaluation's are not counted)
     upper_body_speed: np.ndarray  # (N,) rad/s: how fast the upper-body targets move (norm over the 11 joints, upper_body.py)
     gait_phase: np.ndarray  # (N,) in [0, 1)
