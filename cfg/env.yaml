@@ -209,7 +209,10 @@ env:
     friction: {enabled: true, range: [0.4, 1.25]}
     link_masses: {enabled: true, scale: [0.9, 1.1]}
     torso_com: {enabled: true, offset: [-0.03, 0.03]}
-    payloads: {enabled: true, hand_kg: [0.0, 1.0], torso_kg: [-1.0, 3.0], probability: 0.5}
+    payloads: {enabled: true, hand_kg: [0.0, 1.5], torso_kg: [-1.0, 3.0], probability: 0.5}
+                                    # hands to 1.5 kg since session 48, so the suite's 1 kg carry is inside the range:
+                                    #   t83 and t84 carried 38 of 40 with 20 seeds and passed 270 of 280 lmo_basic runs,
+                                    #   t81 and t82 with [0, 1] 32 and 260 (same seeds; docs/teacher.md)
     pd_gains: {enabled: true, kp_scale: [0.9, 1.1], kd_scale: [0.9, 1.1]}
     action_delay: {enabled: true, steps: [0, 1]}
     sensor_lag: {enabled: true, steps: [0, 1]}
