@@ -42,7 +42,7 @@ def torso_com(ctx, ids, rng, offset=(-0.03, 0.03)) -> None:
 
 
 @term
-def payloads(ctx, ids, rng, hand_kg=(0.0, 0.5), torso_kg=(-1.0, 3.0), probability=0.5) -> None:
+def payloads(ctx, ids, rng, hand_kg=(0.0, 1.5), torso_kg=(-1.0, 3.0), probability=0.5) -> None:
     """Hand and torso payloads (kg), present in each env with ``probability``."""
     n = len(ids)
     on = rng.random(n) < probability
