@@ -353,3 +353,32 @@ def test_schema_check_names_a_term_with_the_wrong_shape(cfg, monkeypatch):
     monkeypatch.setitem(observations.TERMS, "base_ang_vel", (lambda s: fn(s)[:, :2], size))
     with pytest.raises(SchemaMismatch, match="base_ang_vel"):
         env.check_schema()
+
+
+def test_the_mean_velocity_error_is_the_last_gait_periods_displacement_against_the_integrated_reference():
+    """Two robots of the real model, one told to walk forward, one to stand, under zero actions: the state's mean
+    velocity error, turned to the world, is over the last gait period (ramping in from a reset) the base's
+    displacement minus the reference's, the reference turned by the heading at each step; it pays the mean-speed kernel."""
+    from twist_lmo.commands import primitive_command, rotate_planar
+    from twist_lmo.mdp import rewards
+
+    env = LmoEnv(load_config("env", ["env.threads=1", "env.push.enabled=false", "env.upper_body.enabled=false"]), num_envs=2)
+    env.reset()
+    u = np.array([primitive_command("approach", env.command_spec, 1), primitive_command("stabilize", env.command_spec, 1)])
+    window = int(round(env.gait_period / env.dt))
+    track = [np.zeros((2, 2))]  # base xy minus the integrated reference, from the reset
+    reference_xy = env.state.base_pos[:, :2].copy()
+    for _ in range(window + 15):
+        env.commands.set_external(np.arange(2), u)
+        in_effect = env.state.reference[:, :2].copy()  # the state carries the reference of the step to come
+        env.step(np.zeros((2, 12)))
+        s = env.state
+        reference_xy = reference_xy + env.dt * rotate_planar(in_effect, s.yaw)
+        track.append(s.base_pos[:, :2] - reference_xy)
+        expected = (track[-1] - track[max(0, len(track) - 1 - window)]) / (window * env.dt)
+        np.testing.assert_allclose(rotate_planar(s.lin_vel_error_mean, s.yaw), expected, atol=1e-9)
+    assert np.all(np.abs(in_effect[0] - [0.3, 0.0]) < 1e-9) and np.all(in_effect[1] == 0.0)
+    assert s.lin_vel_error_mean[0, 0] < -0.1 < s.lin_vel_error_mean[1, 0]  # the walker lags its reference, the stander not
+    paid = rewards.TERMS["track_lin_vel_xy_mean_exp"](s, sigma=0.1)
+    np.testing.assert_allclose(paid, np.exp(-np.sum(s.lin_vel_error_mean**2, axis=1) / 0.01))
+    assert paid[0] < 0.5 < paid[1]

@@ -20,7 +20,7 @@ def test_mirror_is_an_involution_and_matches_the_simulated_mirror_world(step_req
     overrides += [f"env.randomization.{k}.enabled=false" for k in
                   ("friction", "link_masses", "torso_com", "payloads", "pd_gains", "action_delay", "sensor_lag")]
     overrides += [f"env.observations.policy.{k}={{}}" for k in ODOMETRY_TERMS]
-    overrides += [f"env.observations.privileged.{k}={{}}" for k in ("com_offset", "com_lin_vel")]  # off by default
+    overrides += [f"env.observations.privileged.{k}={{}}" for k in ("com_offset", "com_lin_vel", "lin_vel_error_mean")]  # off by default
     vec = RslVecEnv(LmoEnv(load_config("env", overrides), num_envs=2))
     env = vec.env
     env.commands.set_external(np.arange(2), np.array([[1.0, 1.0, 1.0, 0.75], [1.0, -1.0, -1.0, 0.75]]))

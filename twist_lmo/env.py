@@ -226,6 +226,9 @@ class LmoEnv:
         self.odometry_vel = np.zeros((n, 2))  # the odometry's displacement over the last control step / dt, world
         self.odometry_window = odometry.WindowVelocity(n, odometry.stance_window_steps(self.gait_period, self.dt), self.dt)
         self.odometry_stance_vel = np.zeros((n, 2))  # its mean over the last stance (odometry.WindowVelocity), world
+        self.reference_xy = np.zeros((n, 2))  # the reference velocity integrated in the world from the base's reset position
+        self.lin_vel_error_window = odometry.WindowVelocity(n, max(1, int(round(self.gait_period / self.dt))), self.dt)
+        self.lin_vel_error_mean = np.zeros((n, 2))  # the base's mean velocity minus the reference's over that window, world
         self.prev_foot_rel = np.zeros((n, 2, 3))
         self.gait_phase = np.zeros(n)
         self.gait_envelope = np.zeros(n)
@@ -345,6 +348,9 @@ class LmoEnv:
         self.odometry_vel[ids] = 0.0
         self.odometry_window.reset(ids, self.odometry_xy[ids])
         self.odometry_stance_vel[ids] = 0.0
+        self.reference_xy[ids] = self._qpos[ids][:, 0:2]
+        self.lin_vel_error_window.reset(ids, np.zeros((len(ids), 2)))
+        self.lin_vel_error_mean[ids] = 0.0
         self.prev_joint_vel[ids] = 0.0
         self.push_timer[ids] = rng.uniform(*self._push["interval_s"], n)
         self.push_left[ids] = 0.0
@@ -573,6 +579,8 @@ class LmoEnv:
             self.odometry_stance_vel = self.odometry_window.advance(odometry_xy)
             self.prev_foot_rel = foot_rel
             self.odometry_goal, odometry_error = advance_position_goal(self.odometry_goal, self.odometry_xy, self.heading_goal, self.reference[:, :2], flags, spec)
+            self.reference_xy += self.dt * rotate_planar(self.reference[:, :2], yaw)
+            self.lin_vel_error_mean = self.lin_vel_error_window.advance(xy - self.reference_xy)
         else:
             heading_error, position_error = wrap_angle(self.heading_goal - yaw), self.position_goal - xy
             odometry_error = self.odometry_goal - self.odometry_xy
@@ -611,6 +619,7 @@ class LmoEnv:
             odometry_lin_vel=rotate_planar(self.odometry_vel, -yaw),
             odometry_stance_vel=rotate_planar(self.odometry_stance_vel, -yaw),
             odometry_xy=self.odometry_xy.copy(),
+            lin_vel_error_mean=rotate_planar(self.lin_vel_error_mean, -yaw),
             moving=moving,
             squat_commanded=squat_commanded(self.commands.u, self.command_spec),
             push_age=self.push_age.copy(),

@@ -111,6 +111,13 @@ def position_error(s: State) -> np.ndarray:
     return s.position_error
 
 
+@term(2)
+def lin_vel_error_mean(s: State) -> np.ndarray:
+    """The base velocity minus the reference, averaged over the last gait period, heading frame: what
+    ``track_lin_vel_xy_mean_exp`` pays on, a window the critic cannot see otherwise."""
+    return s.lin_vel_error_mean
+
+
 @term(1)
 def base_height(s: State) -> np.ndarray:
     return s.base_pos[:, 2:3]

@@ -36,6 +36,14 @@ def track_lin_vel_xy_exp(s: State, sigma: float = 0.35) -> np.ndarray:
 
 
 @term
+def track_lin_vel_xy_mean_exp(s: State, sigma: float = 0.1) -> np.ndarray:
+    """Walk at the asked speed on average: the velocity error over the last gait period, where the gait's own sway
+    cancels. The per-step kernels mostly see that sway: on t84's forward walk (per-step error SD 0.08 m/s forward, 0.12
+    sideways) the fine one (sigma 0.15) averages 0.49, and its 0.036 m/s mean lag alone would cost it 6 %."""
+    return np.exp(-np.sum(s.lin_vel_error_mean**2, axis=1) / sigma**2)
+
+
+@term
 def track_ang_vel_z_exp(s: State, sigma: float = 0.35) -> np.ndarray:
     return np.exp(-((s.reference[:, 2] - s.base_ang_vel[:, 2]) ** 2) / sigma**2)
 

@@ -41,6 +41,7 @@ class State:
     odometry_lin_vel: np.ndarray  # (N,2) the leg odometry's displacement over the last control step / dt, heading frame, m/s
     odometry_stance_vel: np.ndarray  # (N,2) its mean over the last half gait period (one stance), heading frame, m/s
     odometry_xy: np.ndarray  # (N,2) the leg odometry's base position, world, m (equal to base_pos at reset)
+    lin_vel_error_mean: np.ndarray  # (N,2) base velocity minus reference, averaged over the last gait period, heading frame, m/s
     moving: np.ndarray  # (N,) bool: a flag is set or the reference has not yet come to rest
     squat_commanded: np.ndarray  # (N,) bool: h* asks for a squat (commands.squat_commanded)
     push_age: np.ndarray  # (N,) s since training's last push on the env began (inf before one; evaluation's are not counted)

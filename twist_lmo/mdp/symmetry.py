@@ -59,6 +59,7 @@ TERM_MIRRORS = {
     "odometry_stance_vel": (None, [1, -1]),
     "base_lin_vel": (None, [1, -1, 1]),
     "position_error": (None, [1, -1]),
+    "lin_vel_error_mean": (None, [1, -1]),
     "base_height": (None, [1]),
     "com_offset": (None, [1, -1]),
     "com_lin_vel": (None, [1, -1]),
