@@ -55,7 +55,8 @@ class WindowVelocity:
     The per-step odometry velocity is as noisy as the signal while sidestepping (stance switches, sole slip: the
     probe's odometry-velocity column); its mean over one stance is what a stop can be judged by. A ring of the last
     ``steps`` positions, filled with the position at a reset, so the mean starts at zero and ramps in, the same in
-    the env and in LmoController.
+    the env and in LmoController. The env also keeps one over a whole gait period of the base's track minus the
+    integrated reference: the mean velocity error ``track_lin_vel_xy_mean_exp`` pays on.
     """
 
     def __init__(self, num: int, steps: int, dt: float):
