@@ -97,6 +97,7 @@ env:
       gain_scales: {}
       payloads: {}
       action_delay: {}
+      # lin_vel_error_mean: {scale: 2.0}  # what track_lin_vel_xy_mean_exp pays on (session 49; off with it)
       # com_offset: {scale: 10.0}     # the whole-body CoM over the feet and its velocity, heading frame. Off: t71 with
       # com_lin_vel: {scale: 2.0}     #   them fell in 7 of 10 push_force runs (t69 10) and 14 of 140 lmo_basic runs
       #                               #   (t69 3; session 42, docs/teacher.md)
@@ -111,6 +112,9 @@ env:
     #   at the median (t45 0.250), lmo_basic 131 of 140 runs with 20 seeds (t45 132); its replicates t48 and t50 walk
     #   at 0.272 and 0.233 and stop 0.147 and 0.387 m off (session 29): not shown better than weight 1, nor worse
     track_lin_vel_xy_fine: {term: track_lin_vel_xy_exp, weight: 2.0, sigma: 0.15}
+    # track_lin_vel_xy_mean_exp: {weight: 2.0, sigma: 0.1}   # the velocity error over the last gait period, with the
+    #   privileged lin_vel_error_mean. Off: t85 + t86 passed 43 of wbvla's 60 timed stops (t83 + t84 26; t85's turn
+    #   0.017 m) but fell 11 times in 280 lmo_basic runs (7) and lost 7 of 80 squats and places (0; session 49)
     track_height_exp: {weight: 1.5, sigma: 0.06}
     track_heading_exp: {weight: 1.0, sigma: 0.3}
     track_position_exp: {weight: 1.0, sigma: 0.3}
