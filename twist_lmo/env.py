@@ -227,7 +227,7 @@ class LmoEnv:
         self.odometry_window = odometry.WindowVelocity(n, odometry.stance_window_steps(self.gait_period, self.dt), self.dt)
         self.odometry_stance_vel = np.zeros((n, 2))  # its mean over the last stance (odometry.WindowVelocity), world
         self.reference_xy = np.zeros((n, 2))  # the reference velocity integrated in the world from the base's reset position
-        self.lin_vel_error_window = odometry.WindowVelocity(n, max(1, int(round(self.gait_period / self.dt))), self.dt)
+        self.lin_vel_error_window = odometry.WindowVelocity(n, odometry.window_steps(self.gait_period, self.dt), self.dt)
         self.lin_vel_error_mean = np.zeros((n, 2))  # the base's mean velocity minus the reference's over that window, world
         self.prev_foot_rel = np.zeros((n, 2, 3))
         self.gait_phase = np.zeros(n)

@@ -44,9 +44,14 @@ def advance(xy: np.ndarray, prev_foot_rel: np.ndarray, foot_rel: np.ndarray, at_
     return xy - np.einsum("nk,nkd->nd", w, foot_rel[:, :, :2] - prev_foot_rel[:, :, :2])
 
 
+def window_steps(span_s: float, dt: float) -> int:
+    """Control steps in a span of time, at least one: the length of a ``WindowVelocity``."""
+    return max(1, int(round(span_s / dt)))
+
+
 def stance_window_steps(gait_period_s: float, dt: float) -> int:
     """Control steps in half a gait period: one stance, over which a foot switch's jolt averages out."""
-    return max(1, int(round(0.5 * gait_period_s / dt)))
+    return window_steps(0.5 * gait_period_s, dt)
 
 
 class WindowVelocity:
